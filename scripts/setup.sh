@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Installs what building and testing vnav needs on a fresh Debian machine
+# (run as root). Idempotent: does nothing when everything is there.
+set -euo pipefail
+
+packages=(
+  pkg-config clang libclang-dev lld   # bindgen for iceoryx2/opencv, fast linking
+  libopencv-dev                       # OpenCV 4.6 (imgproc, features2d, calib3d, videoio, ...)
+  iproute2                            # ip netns / tc netem for the link tests
+  python3-venv                        # pymavlink for the autopilot tests
+)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+if ! command -v cargo >/dev/null; then
+  echo "setup: cargo (Rust ≥ 1.89) is required and not on PATH" >&2
+  exit 1
+fi
+echo "setup: ok"

@@ -1,0 +1,397 @@
+//! The obstacle detector (Algorithm 3): one frame in, one collision state
+//! out, comparing the frame with a past frame a chosen interval older.
+//!
+//! Each frame's ROI is detected and described once and kept in a small ring
+//! (by time stamp); a frame is compared with the ring entry whose age is
+//! closest to the wanted interval. The interval is the seed's fixed one
+//! (`Rule::Seed`, 120 ms) or follows the speed (`Rule::SpeedAdaptive`, see
+//! the crate docs).
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::ObstacleError;
+use crate::expansion::{
+    FreeZones, KeypointMatch, OuterPoints, Point2, SizeAverage, Thresholds, collision_state, convex_hull, free_zones, growing_matches, outer_points, ratio_c, ratio_mkp,
+    very_close,
+};
+use crate::features::{FeatureExtractor, FeatureParams, FrameFeatures, MatchParams, Matcher};
+use crate::roi::{CameraIntrinsics, Roi, diagonal_fov_roi};
+use crate::surface::{SurfaceParams, approaching_surface};
+
+/// Which decision rule is applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Rule {
+    /// The seed as written: frames `seed_interval_s` apart, every growing
+    /// match in the hull, plain mean of Eq. 4.5, fixed thresholds of Eq. 4.7
+    /// and Sec. 5.3.
+    Seed,
+    /// The default: the interval follows the speed so the thresholds mean the
+    /// same distance (the same time to contact at that speed); the hull and
+    /// ratios come from the one approaching surface; trimmed means.
+    #[default]
+    SpeedAdaptive,
+}
+
+/// Detector configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ObstacleConfig {
+    pub rule: Rule,
+    /// Diagonal FOV of the ROI (Fig. 4.4: 62°).
+    pub roi_fov_deg: f64,
+    pub features: FeatureParams,
+    pub matching: MatchParams,
+    pub surface: SurfaceParams,
+    /// The seed's ratio thresholds (Eq. 4.7, Sec. 5.3). `Rule::Seed` uses them
+    /// as they are; `Rule::SpeedAdaptive` maps them to the interval actually
+    /// used.
+    pub thresholds: Thresholds,
+    /// `Rule::Seed`: time between the compared frames (the seed's frames came
+    /// every 120 ms).
+    pub seed_interval_s: f64,
+    /// `Rule::SpeedAdaptive`: distance at which Eq. 4.7 is to fire (m).
+    pub detection_distance_m: f64,
+    /// `Rule::SpeedAdaptive`: distance the very-close thresholds stand for
+    /// (Sec. 5.3: "less than 50 cm").
+    pub very_close_distance_m: f64,
+    /// Speed assumed when none is given or the vehicle hovers: then the
+    /// obstacle moves, at a speed the vehicle cannot measure (m/s).
+    pub assumed_approach_speed_mps: f64,
+    /// Below this own speed the vehicle counts as hovering (m/s).
+    pub hover_speed_mps: f64,
+    /// Bounds of the adaptive interval (s); the ring keeps `max_interval_s`.
+    pub min_interval_s: f64,
+    pub max_interval_s: f64,
+    /// A reference frame may be this fraction younger than the wanted
+    /// interval (the adaptive thresholds are corrected for the real age).
+    pub interval_tolerance: f64,
+    /// Fewer keypoints in either frame's ROI: `cannot_see`.
+    pub min_keypoints: usize,
+    /// Fewer ratio-filtered matches: `cannot_see`.
+    pub min_matches: usize,
+    /// `Rule::SpeedAdaptive`: fraction trimmed at each end in Eq. 4.5.
+    pub size_trim: f64,
+    /// Most frames kept in the ring.
+    pub max_ring_frames: usize,
+}
+
+impl Default for ObstacleConfig {
+    fn default() -> Self {
+        Self {
+            rule: Rule::SpeedAdaptive,
+            roi_fov_deg: 62.0,
+            features: FeatureParams::default(),
+            matching: MatchParams::default(),
+            surface: SurfaceParams::default(),
+            thresholds: Thresholds::SEED,
+            seed_interval_s: 0.12,
+            detection_distance_m: 1.0,
+            very_close_distance_m: 0.5,
+            assumed_approach_speed_mps: 1.0,
+            hover_speed_mps: 0.2,
+            min_interval_s: 0.05,
+            max_interval_s: 1.0,
+            interval_tolerance: 0.25,
+            min_keypoints: 15,
+            min_matches: 8,
+            size_trim: 0.2,
+            max_ring_frames: 64,
+        }
+    }
+}
+
+impl ObstacleConfig {
+    /// The seed's algorithm as written (`Rule::Seed`, 120 ms, ratio 0.28).
+    pub fn seed() -> Self {
+        Self { rule: Rule::Seed, matching: MatchParams { ratio: 0.28, symmetric: true }, ..Self::default() }
+    }
+
+    fn validate(&self) -> Result<(), ObstacleError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let ok = pos(self.seed_interval_s)
+            && pos(self.detection_distance_m)
+            && pos(self.very_close_distance_m)
+            && pos(self.assumed_approach_speed_mps)
+            && self.hover_speed_mps >= 0.0
+            && pos(self.min_interval_s)
+            && self.max_interval_s >= self.min_interval_s
+            && (0.0..1.0).contains(&self.interval_tolerance)
+            && (0.0..0.5).contains(&self.size_trim)
+            && self.max_ring_frames >= 2
+            && self.thresholds.c > 1.0
+            && self.thresholds.very_close_c > 1.0;
+        if ok { Ok(()) } else { Err(ObstacleError::InvalidInput(format!("bad obstacle config {self:?}"))) }
+    }
+}
+
+/// One evaluated frame (`obstacle/state`). Pixel coordinates are full-image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    pub stamp_ns: u64,
+    /// The earlier frame compared with.
+    pub reference_stamp_ns: u64,
+    /// Their time apart (s).
+    pub interval_s: f64,
+    pub rule: Rule,
+    /// Eq. 4.7 collision state.
+    pub detected: bool,
+    /// Too few keypoints or matches to judge (textureless, dark, blurred):
+    /// not the same as "no obstacle".
+    pub cannot_see: bool,
+    /// Sec. 5.3: hover now.
+    pub very_close: bool,
+    /// Eq. 4.5 (1 when nothing expands).
+    pub ratio_mkp: f64,
+    /// Eq. 4.6 (1 when there is no hull).
+    pub ratio_c: f64,
+    /// The thresholds applied to this frame.
+    pub thresholds: Thresholds,
+    pub keypoints_previous: usize,
+    pub keypoints_current: usize,
+    /// Matches passing Eq. 4.1 (and the symmetric test).
+    pub matches: usize,
+    /// Of those, growing (Eq. 4.2).
+    pub growing: usize,
+    /// Points the hulls were built from.
+    pub hull_points: usize,
+    /// Linear expansion of the obstacle: the surface fit's scale
+    /// (`Rule::SpeedAdaptive`) or √ratio(C) (`Rule::Seed`).
+    pub scale: f64,
+    /// Where the obstacle's image expands from (adaptive rule).
+    pub focus_of_expansion: Option<Point2>,
+    /// `interval / (scale − 1)`: needs no speed.
+    pub time_to_contact_s: Option<f64>,
+    /// `speed · time_to_contact` with the speed used for the interval.
+    pub distance_m: Option<f64>,
+    /// The speed the interval and distance were computed with (m/s).
+    pub speed_mps: f64,
+    /// True when `speed_mps` is `assumed_approach_speed_mps`.
+    pub speed_assumed: bool,
+    pub hull_previous: Vec<Point2>,
+    pub hull_current: Vec<Point2>,
+    /// `P_l, P_r, P_u, P_d` of the current hull (when it has ≥ 3 vertices).
+    pub outer: Option<OuterPoints>,
+    /// Eq. 4.8-4.9 around the current hull (when `outer` is known).
+    pub free_zones: Option<FreeZones>,
+    pub roi: Roi,
+    /// Wall time of this `process` call: ROI copy, SIFT, matching, decision.
+    pub processing_ms: f64,
+}
+
+struct Stored {
+    stamp_ns: u64,
+    features: FrameFeatures,
+}
+
+/// The detector of Algorithm 3 with its ring of past frames.
+pub struct ObstacleDetector {
+    config: ObstacleConfig,
+    camera: CameraIntrinsics,
+    roi: Roi,
+    extractor: FeatureExtractor,
+    matcher: Matcher,
+    ring: VecDeque<Stored>,
+}
+
+impl ObstacleDetector {
+    pub fn new(camera: CameraIntrinsics, config: ObstacleConfig) -> Result<Self, ObstacleError> {
+        config.validate()?;
+        let roi = diagonal_fov_roi(&camera, config.roi_fov_deg)?;
+        Ok(Self {
+            extractor: FeatureExtractor::new(config.features, roi)?,
+            matcher: Matcher::new(config.matching)?,
+            config,
+            camera,
+            roi,
+            ring: VecDeque::new(),
+        })
+    }
+
+    pub fn config(&self) -> &ObstacleConfig {
+        &self.config
+    }
+    pub fn camera(&self) -> &CameraIntrinsics {
+        &self.camera
+    }
+    pub fn roi(&self) -> Roi {
+        self.roi
+    }
+
+    /// Forgets the past frames (e.g. after a camera gap).
+    pub fn reset(&mut self) {
+        self.ring.clear();
+    }
+
+    /// The speed the interval is computed with, and whether it is assumed.
+    fn effective_speed(&self, speed_mps: Option<f64>) -> (f64, bool) {
+        match speed_mps {
+            Some(v) if v.is_finite() && v >= self.config.hover_speed_mps && v > 0.0 => (v, false),
+            _ => (self.config.assumed_approach_speed_mps, true),
+        }
+    }
+
+    /// The wanted time between the compared frames (s) at this speed.
+    pub fn wanted_interval_s(&self, speed_mps: Option<f64>) -> f64 {
+        match self.config.rule {
+            Rule::Seed => self.config.seed_interval_s,
+            Rule::SpeedAdaptive => {
+                let (v, _) = self.effective_speed(speed_mps);
+                // Eq. 4.7's ratio(C) = s² reaches c when the surface is at
+                // v·Δt / (√c − 1): pick Δt so that this is the detection distance.
+                (self.config.detection_distance_m * (self.config.thresholds.c.sqrt() - 1.0) / v).clamp(self.config.min_interval_s, self.config.max_interval_s)
+            }
+        }
+    }
+
+    /// The thresholds for two frames `age_s` apart at speed `v`.
+    pub fn thresholds_for(&self, age_s: f64, v: f64) -> Thresholds {
+        let t = self.config.thresholds;
+        match self.config.rule {
+            Rule::Seed => t,
+            Rule::SpeedAdaptive => {
+                // Expected linear expansion excess s − 1 = v·Δt/Z at distance Z;
+                // the seed's ratio(mkp) thresholds scale with the same excess.
+                let map = |mkp: f64, c: f64, z: f64| {
+                    let e = v * age_s / z;
+                    (1.0 + e / (c.sqrt() - 1.0) * (mkp - 1.0), (1.0 + e) * (1.0 + e))
+                };
+                let (mkp, c) = map(t.mkp, t.c, self.config.detection_distance_m);
+                let (vmkp, vc) = map(t.very_close_mkp, t.very_close_c, self.config.very_close_distance_m);
+                Thresholds { mkp, c, very_close_mkp: vmkp, very_close_c: vc }
+            }
+        }
+    }
+
+    /// One step of Algorithm 3 on a gray frame (`height` rows of `width`
+    /// bytes, `stride` apart) taken at `stamp_ns`, the vehicle's speed along
+    /// the camera axis if known. `Ok(None)` until a past frame about the
+    /// wanted interval old is in the ring. A stamp not after the previous one
+    /// (a replay restarting) empties the ring.
+    pub fn process(&mut self, frame: &[u8], width: usize, height: usize, stride: usize, stamp_ns: u64, speed_mps: Option<f64>) -> Result<Option<Detection>, ObstacleError> {
+        let t0 = Instant::now();
+        if width != self.camera.width as usize || height != self.camera.height as usize {
+            return Err(ObstacleError::InvalidInput(format!("frame {width}x{height}, camera is {}x{}", self.camera.width, self.camera.height)));
+        }
+        let current = self.extractor.extract(frame, width, height, stride)?;
+        if self.ring.back().is_some_and(|s| s.stamp_ns >= stamp_ns) {
+            self.ring.clear();
+        }
+        let wanted = self.wanted_interval_s(speed_mps);
+        let min_age = wanted * (1.0 - self.config.interval_tolerance);
+        let reference = self
+            .ring
+            .iter()
+            .map(|s| (s, (stamp_ns - s.stamp_ns) as f64 * 1e-9))
+            .filter(|&(_, age)| age >= min_age)
+            .min_by(|a, b| (a.1 - wanted).abs().total_cmp(&(b.1 - wanted).abs()));
+        let result = match reference {
+            Some((stored, age)) => Some(self.evaluate(&stored.features, stored.stamp_ns, &current, stamp_ns, age, speed_mps)?),
+            None => None,
+        };
+        self.ring.push_back(Stored { stamp_ns, features: current });
+        let keep_ns = ((self.config.max_interval_s * (1.0 + self.config.interval_tolerance) + 0.1) * 1e9) as u64;
+        while self.ring.len() > self.config.max_ring_frames || self.ring.front().is_some_and(|s| stamp_ns - s.stamp_ns > keep_ns) {
+            self.ring.pop_front();
+        }
+        Ok(result.map(|mut d| {
+            d.processing_ms = t0.elapsed().as_secs_f64() * 1e3;
+            d
+        }))
+    }
+
+    /// Compares two frames' features (`age_s` apart).
+    pub fn evaluate(&self, previous: &FrameFeatures, previous_stamp_ns: u64, current: &FrameFeatures, stamp_ns: u64, age_s: f64, speed_mps: Option<f64>) -> Result<Detection, ObstacleError> {
+        let (v, assumed) = self.effective_speed(speed_mps);
+        let thresholds = self.thresholds_for(age_s, v);
+        let mut d = Detection {
+            stamp_ns,
+            reference_stamp_ns: previous_stamp_ns,
+            interval_s: age_s,
+            rule: self.config.rule,
+            detected: false,
+            cannot_see: false,
+            very_close: false,
+            ratio_mkp: 1.0,
+            ratio_c: 1.0,
+            thresholds,
+            keypoints_previous: previous.keypoints.len(),
+            keypoints_current: current.keypoints.len(),
+            matches: 0,
+            growing: 0,
+            hull_points: 0,
+            scale: 1.0,
+            focus_of_expansion: None,
+            time_to_contact_s: None,
+            distance_m: None,
+            speed_mps: v,
+            speed_assumed: assumed,
+            hull_previous: Vec::new(),
+            hull_current: Vec::new(),
+            outer: None,
+            free_zones: None,
+            roi: self.roi,
+            processing_ms: 0.0,
+        };
+        if d.keypoints_previous < self.config.min_keypoints || d.keypoints_current < self.config.min_keypoints {
+            d.cannot_see = true;
+            return Ok(d);
+        }
+        let matches = self.matcher.match_frames(previous, current)?;
+        d.matches = matches.len();
+        if matches.len() < self.config.min_matches {
+            d.cannot_see = true;
+            return Ok(d);
+        }
+        d.growing = growing_matches(&matches).len();
+        let (kept, average): (Vec<KeypointMatch>, SizeAverage) = match self.config.rule {
+            Rule::Seed => (growing_matches(&matches), SizeAverage::Mean),
+            Rule::SpeedAdaptive => {
+                // Fit on all matches (so the background is found and removed
+                // as its own surface), then Eq. 4.2 on the approaching one.
+                let kept = match approaching_surface(&matches, &self.config.surface) {
+                    Some(s) => {
+                        d.scale = s.scale;
+                        d.focus_of_expansion = s.focus_of_expansion();
+                        growing_matches(&s.inliers.iter().map(|&i| matches[i]).collect::<Vec<_>>())
+                    }
+                    None => Vec::new(),
+                };
+                (kept, SizeAverage::Trimmed(self.config.size_trim))
+            }
+        };
+        d.hull_points = kept.len();
+        if let Some(r) = ratio_mkp(&kept, average) {
+            d.ratio_mkp = r;
+        }
+        d.hull_previous = convex_hull(&kept.iter().map(|m| m.previous.point()).collect::<Vec<_>>());
+        d.hull_current = convex_hull(&kept.iter().map(|m| m.current.point()).collect::<Vec<_>>());
+        if let Some(r) = ratio_c(&d.hull_previous, &d.hull_current) {
+            d.ratio_c = r;
+        }
+        if self.config.rule == Rule::Seed {
+            d.scale = d.ratio_c.sqrt();
+        }
+        if d.scale > 1.0 && d.hull_points >= 3 {
+            let ttc = age_s / (d.scale - 1.0);
+            d.time_to_contact_s = Some(ttc);
+            d.distance_m = Some(v * ttc);
+        }
+        if d.hull_current.len() >= 3 {
+            d.outer = outer_points(&d.hull_current);
+            d.free_zones = d.outer.as_ref().map(|o| free_zones(o, &self.roi));
+        }
+        d.detected = d.hull_points >= 3 && collision_state(d.ratio_mkp, d.ratio_c, &thresholds);
+        d.very_close = d.detected && very_close(d.ratio_mkp, d.ratio_c, &thresholds);
+        Ok(d)
+    }
+
+    /// Detects and describes one frame's ROI without touching the ring
+    /// (for evaluation tools that pair frames themselves).
+    pub fn extract(&mut self, frame: &[u8], width: usize, height: usize, stride: usize) -> Result<FrameFeatures, ObstacleError> {
+        self.extractor.extract(frame, width, height, stride)
+    }
+}

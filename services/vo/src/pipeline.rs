@@ -1,0 +1,756 @@
+//! `VisualOdometry`: the seed's Algorithm 1 as a step function, with the
+//! switchable extensions (keyframes, fusion, fast tracking).
+//!
+//! Per frame: frame checks → illumination correction (Eq. 3.1-3.2) →
+//! undistortion → SIFT + FREAK → symmetric ratio matching (Eq. 3.5) →
+//! RANSAC homography (Eq. 3.6, Algorithm 2) → chaining (Eq. 3.19) →
+//! decomposition (Eq. 3.20-3.24) → Euler angles (Eq. 3.27-3.33) →
+//! velocities. Any failed check keeps the last pose with V = 0 and flags the
+//! frame degraded; the reference frame is then kept, so the next good frame
+//! is matched against the last good one (never a jump).
+
+use nalgebra::{Matrix3, Point2, Vector3};
+use opencv::core::Mat;
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{CameraModel, Undistorter};
+use crate::dlt::transfer;
+use crate::euler::{Euler, rotation_from_euler, wrap_pi};
+use crate::features::{DetectorKind, DetectorParams, Detector, Features, detect_describe, mat_from_gray};
+use crate::freak::{Freak, Keypoint};
+use crate::homography::{Mounting, VehiclePose, body_velocity, chain, vehicle_pose_from_homography, world_to_frame_homography};
+use crate::illumination::{Gamma, correct_illumination};
+use crate::matching::{MatchParams, match_symmetric};
+use crate::quality::{FrameCheckParams, FrameDefect, check_frame, frame_stats};
+use crate::ransac::{RansacParams, ransac_homography};
+use crate::tracking::{Pyramid, TrackerParams, track_points};
+use crate::{GrayImage, VoError};
+
+/// Keyframe matching (beyond the seed): match against a keyframe until the
+/// overlap or the inlier count falls, instead of chaining every
+/// frame-to-frame homography (each chained product adds its error; against
+/// a keyframe the error grows only once per keyframe).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct KeyframeParams {
+    pub enabled: bool,
+    /// New keyframe when the keyframe's area still seen falls below this.
+    pub min_overlap: f64,
+    /// New keyframe when inliers fall below this fraction of the inliers of
+    /// the first match against the keyframe.
+    pub min_inlier_fraction: f64,
+    /// New keyframe when inliers fall below this count.
+    pub min_inliers: usize,
+}
+
+impl Default for KeyframeParams {
+    fn default() -> Self {
+        Self { enabled: false, min_overlap: 0.6, min_inlier_fraction: 0.5, min_inliers: 40 }
+    }
+}
+
+/// Fusion of the IMU attitude and the altitude sensor (beyond the seed):
+/// complementary blending of the VO estimate towards the measurements,
+/// after which the world-to-frame homography is rebuilt from the fused pose
+/// (Eq. 3.16), so the correction also stops the drift of the chain.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FusionParams {
+    pub enabled: bool,
+    /// Weight of the IMU roll and pitch (0 = VO only, 1 = IMU only).
+    pub attitude_weight: f64,
+    /// Weight of the IMU yaw (magnetometer-aided yaw drifts and suffers
+    /// from interference, so it is trusted less than roll/pitch).
+    pub yaw_weight: f64,
+    /// Weight of the altitude sensor on z.
+    pub altitude_weight: f64,
+}
+
+impl Default for FusionParams {
+    fn default() -> Self {
+        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.1, altitude_weight: 0.3 }
+    }
+}
+
+/// Fast configuration: keypoints of the keyframe tracked from frame to
+/// frame with pyramidal Lucas-Kanade instead of detecting and describing
+/// every frame; SIFT (+ FREAK for the bookkeeping) only on keyframes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrackingParams {
+    pub enabled: bool,
+    pub tracker: TrackerParams,
+    /// Keypoints of a keyframe that are tracked (strongest first).
+    pub max_tracks: usize,
+}
+
+impl Default for TrackingParams {
+    fn default() -> Self {
+        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300 }
+    }
+}
+
+/// Checks on the estimate of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EstimateChecks {
+    pub min_inliers: usize,
+    /// Algorithm 1's `isEquiPixDistance(50 % q)`: at least this fraction
+    /// of the matches must agree on one motion (be RANSAC inliers).
+    pub min_inlier_ratio: f64,
+    pub max_rms_px: f64,
+    /// Largest accepted frame-to-reference scale change (area ratio ≤ s²).
+    pub max_scale_change: f64,
+    /// Largest accepted speed (m/s) between two estimates: a faster move is
+    /// a wrong homography, not the vehicle.
+    pub max_speed_mps: f64,
+    /// Largest accepted angular rate (rad/s).
+    pub max_rate_rps: f64,
+    /// Consecutive degraded frames after which the status is `Lost` and
+    /// the next good frame re-initialises from the held pose.
+    pub lost_after: u32,
+}
+
+impl Default for EstimateChecks {
+    fn default() -> Self {
+        Self { min_inliers: 15, min_inlier_ratio: 0.5, max_rms_px: 2.5, max_scale_change: 1.5, max_speed_mps: 15.0, max_rate_rps: 6.0, lost_after: 30 }
+    }
+}
+
+/// Configuration (serde, every field defaulted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct VoConfig {
+    /// Illumination correction on/off (Sec. 3.2).
+    pub illumination: bool,
+    pub gamma: Gamma,
+    /// Undistort frames when the camera has distortion coefficients.
+    pub undistort: bool,
+    pub detector: DetectorParams,
+    pub matching: MatchParams,
+    pub ransac: RansacParams,
+    pub frame_checks: FrameCheckParams,
+    pub checks: EstimateChecks,
+    pub mounting: Mounting,
+    /// ζ of Eq. 3.17 when no altitude measurement comes with the first frame.
+    pub initial_altitude_m: Option<f64>,
+    pub keyframe: KeyframeParams,
+    pub fusion: FusionParams,
+    pub tracking: TrackingParams,
+}
+
+impl Default for VoConfig {
+    fn default() -> Self {
+        Self::seed()
+    }
+}
+
+impl VoConfig {
+    /// The seed's plain pipeline: frame-to-frame chaining, no fusion.
+    pub fn seed() -> Self {
+        Self {
+            illumination: true,
+            gamma: Gamma::Auto,
+            undistort: true,
+            detector: DetectorParams::default(),
+            matching: MatchParams::default(),
+            ransac: RansacParams::default(),
+            frame_checks: FrameCheckParams::default(),
+            checks: EstimateChecks::default(),
+            mounting: Mounting::default(),
+            initial_altitude_m: None,
+            keyframe: KeyframeParams::default(),
+            fusion: FusionParams::default(),
+            tracking: TrackingParams::default(),
+        }
+    }
+    /// Seed + keyframe matching.
+    pub fn keyframe() -> Self {
+        let mut c = Self::seed();
+        c.keyframe.enabled = true;
+        c
+    }
+    /// Seed + keyframes + IMU/altitude fusion.
+    pub fn fused() -> Self {
+        let mut c = Self::keyframe();
+        c.fusion.enabled = true;
+        c
+    }
+    /// Keyframes with frame-to-frame Lucas-Kanade tracking; Shi-Tomasi
+    /// corners + FREAK on keyframes only (the ≤ 10 ms configuration).
+    pub fn fast() -> Self {
+        let mut c = Self::keyframe();
+        c.tracking.enabled = true;
+        c.detector.kind = DetectorKind::ShiTomasi;
+        c.detector.max_features = 400;
+        c.keyframe.min_inliers = 60;
+        c
+    }
+    /// As [`VoConfig::fast`] but keyframes detected with SIFT at half
+    /// resolution (keeps the seed's detector; slower keyframes).
+    pub fn fast_sift() -> Self {
+        let mut c = Self::fast();
+        c.detector.kind = DetectorKind::Sift;
+        c.detector.downscale = 0.5;
+        c
+    }
+}
+
+/// Optional measurements that come with a frame (from `vehicle/state`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AuxMeasurements {
+    /// IMU attitude (roll, pitch, yaw) in radians, NED/FRD.
+    pub attitude: Option<Euler>,
+    /// Altitude above ground (m, > 0), from ultrasound / baro / lidar.
+    pub altitude_m: Option<f64>,
+}
+
+/// Status of an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VoStatus {
+    Ok,
+    /// The frame failed a check: last pose held, V = 0.
+    Degraded,
+    /// Not initialised, or degraded for `lost_after` frames.
+    Lost,
+}
+
+/// Why a frame was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DegradeReason {
+    Frame(FrameDefect),
+    TooFewFeatures,
+    TooFewMatches,
+    TooFewInliers,
+    ReprojectionError,
+    DegenerateHomography,
+    PoseJump,
+    NoAltitude,
+}
+
+/// Quality figures of an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Quality {
+    pub features: u32,
+    pub matches: u32,
+    pub inliers: u32,
+    /// RMS one-way transfer error of the inliers (px).
+    pub reprojection_error_px: f64,
+}
+
+/// The output of one step (what `vo/pose` carries).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VoEstimate {
+    pub stamp_ns: u64,
+    /// NED position (m), origin on the ground below the start point.
+    pub position_ned: [f64; 3],
+    pub attitude: Euler,
+    /// Body-frame velocity (u, v, w) in m/s.
+    pub velocity_body: [f64; 3],
+    pub quality: Quality,
+    pub status: VoStatus,
+    pub reason: Option<DegradeReason>,
+    /// This frame became the new reference (keyframe or initialisation).
+    pub new_reference: bool,
+}
+
+/// A reference frame: its features and its world-to-frame homography.
+struct Reference {
+    features: Features,
+    h_world: Matrix3<f64>,
+    /// Inliers of the first match against it (keyframe refresh rule).
+    first_inliers: Option<usize>,
+    /// Tracking: keyframe point index, current position in the last frame.
+    tracks: Vec<(usize, Point2<f32>)>,
+}
+
+/// What a successful frame-to-reference step found.
+struct StepFit {
+    h: Matrix3<f64>,
+    matches: usize,
+    inliers: usize,
+    rms: f64,
+    features: usize,
+}
+
+/// Homography-based visual odometry (Algorithm 1).
+pub struct VisualOdometry {
+    config: VoConfig,
+    camera: CameraModel,
+    k: Matrix3<f64>,
+    k_inv: Matrix3<f64>,
+    undistorter: Option<Undistorter>,
+    detector: Detector,
+    freak: Freak,
+    reference: Option<Reference>,
+    previous: Option<Reference>,
+    pose: Option<VehiclePose>,
+    last_stamp: Option<u64>,
+    degraded_run: u32,
+    frame_index: u64,
+    buf: Vec<u8>,
+    prev_pyramid: Option<Pyramid>,
+}
+
+fn pts(kps: &[Keypoint], idx: impl Iterator<Item = usize>) -> Vec<Point2<f64>> {
+    idx.map(|i| Point2::new(kps[i].x as f64, kps[i].y as f64)).collect()
+}
+
+impl VisualOdometry {
+    pub fn new(config: VoConfig, camera: CameraModel) -> Result<Self, VoError> {
+        camera.validate()?;
+        config.mounting.validate()?;
+        if let Some(z) = config.initial_altitude_m
+            && !(z.is_finite() && z > 0.0)
+        {
+            return Err(VoError::InvalidInput(format!("initial altitude {z} must be > 0")));
+        }
+        let k = camera.k();
+        let k_inv = k.try_inverse().ok_or_else(|| VoError::InvalidInput("singular intrinsic matrix".into()))?;
+        let undistorter = if config.undistort && camera.is_distorted() { Some(Undistorter::new(&camera)?) } else { None };
+        let detector = Detector::new(config.detector)?;
+        Ok(Self {
+            config,
+            camera,
+            k,
+            k_inv,
+            undistorter,
+            detector,
+            freak: Freak::new(),
+            reference: None,
+            previous: None,
+            pose: None,
+            last_stamp: None,
+            degraded_run: 0,
+            frame_index: 0,
+            buf: Vec::new(),
+            prev_pyramid: None,
+        })
+    }
+
+    pub fn config(&self) -> &VoConfig {
+        &self.config
+    }
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+    /// The current pose estimate, once initialised.
+    pub fn pose(&self) -> Option<VehiclePose> {
+        self.pose
+    }
+
+    /// Sets ζ of Eq. 3.17 for the next initialisation (e.g. from a pattern,
+    /// Eq. 3.18, via [`crate::homography::altitude_from_pattern`]).
+    pub fn set_initial_altitude(&mut self, zeta_m: f64) -> Result<(), VoError> {
+        if !(zeta_m.is_finite() && zeta_m > 0.0) {
+            return Err(VoError::InvalidInput(format!("altitude {zeta_m} must be > 0")));
+        }
+        self.config.initial_altitude_m = Some(zeta_m);
+        Ok(())
+    }
+
+    /// Forgets everything: the next frame initialises at `(0, 0, −ζ)`.
+    pub fn reset(&mut self) {
+        self.reference = None;
+        self.previous = None;
+        self.pose = None;
+        self.last_stamp = None;
+        self.degraded_run = 0;
+        self.prev_pyramid = None;
+    }
+
+    fn hold(&mut self, stamp_ns: u64, reason: DegradeReason, quality: Quality) -> VoEstimate {
+        self.degraded_run = self.degraded_run.saturating_add(1);
+        let lost = self.pose.is_none() || self.degraded_run >= self.config.checks.lost_after;
+        if lost && self.pose.is_some() {
+            // Re-initialise from the held pose at the next good frame.
+            self.reference = None;
+            self.previous = None;
+            self.prev_pyramid = None;
+        }
+        let p = self.pose.unwrap_or(VehiclePose { position: Vector3::zeros(), r_bw: Matrix3::identity() });
+        VoEstimate {
+            stamp_ns,
+            position_ned: p.position.into(),
+            attitude: p.euler(),
+            velocity_body: [0.0; 3],
+            quality,
+            status: if lost { VoStatus::Lost } else { VoStatus::Degraded },
+            reason: Some(reason),
+            new_reference: false,
+        }
+    }
+
+    /// One step of Algorithm 1 on an 8-bit gray frame.
+    ///
+    /// Errors only for bad input (buffer size, frame size different from the
+    /// camera's) or OpenCV failures; unusable frames are not errors but
+    /// `Degraded` estimates.
+    pub fn process(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements) -> Result<VoEstimate, VoError> {
+        frame.validate()?;
+        if frame.width != self.camera.width as usize || frame.height != self.camera.height as usize {
+            return Err(VoError::InvalidInput(format!(
+                "frame {}×{} but camera {}×{}",
+                frame.width, frame.height, self.camera.width, self.camera.height
+            )));
+        }
+        if let Some(a) = aux.altitude_m
+            && !(a.is_finite())
+        {
+            return Err(VoError::InvalidInput("altitude measurement is not finite".into()));
+        }
+        self.frame_index += 1;
+        let mut quality = Quality::default();
+
+        // Frame checks (black / textureless / blurred).
+        if let Some(d) = check_frame(&frame_stats(frame), &self.config.frame_checks) {
+            return Ok(self.hold(stamp_ns, DegradeReason::Frame(d), quality));
+        }
+
+        // CorrectIllumin (Eq. 3.1-3.2) and ImageUndistortion.
+        let mut buf = std::mem::take(&mut self.buf);
+        if self.config.illumination {
+            correct_illumination(frame.data, frame.width, frame.height, frame.stride, self.config.gamma, &mut buf);
+        } else {
+            buf.clear();
+            for row in frame.data.chunks(frame.stride).take(frame.height) {
+                buf.extend_from_slice(&row[..frame.width]);
+            }
+        }
+        let (w, h) = (frame.width, frame.height);
+        let mut mat = mat_from_gray(&GrayImage { data: &buf, width: w, height: h, stride: w })?;
+        if let Some(u) = &self.undistorter {
+            let mut und = Mat::default();
+            u.undistort(&mat, &mut und)?;
+            mat = und;
+        }
+        self.buf = buf;
+        let data = mat.data_bytes()?.to_vec();
+        let img = GrayImage { data: &data, width: w, height: h, stride: w };
+        let result = self.step(&mat, &img, stamp_ns, aux, &mut quality);
+        result.map(|r| r.unwrap_or_else(|reason| self.hold(stamp_ns, reason, quality)))
+    }
+
+    fn initial_pose(&self, aux: &AuxMeasurements) -> Option<VehiclePose> {
+        let fused = self.config.fusion.enabled;
+        match self.pose {
+            None => {
+                let zeta = aux.altitude_m.filter(|a| *a > 0.0).or(self.config.initial_altitude_m)?;
+                let att = if fused { aux.attitude.unwrap_or_default() } else { Euler::default() };
+                // The seed's ⁰H_w: level camera, yaw 0 (the world x axis is
+                // the initial heading); with fusion the IMU's attitude.
+                Some(VehiclePose::from_euler(Vector3::new(0.0, 0.0, -zeta), &att))
+            }
+            Some(p) => {
+                // Re-initialisation after `Lost`: held position, measured
+                // altitude when there is one.
+                let mut q = p;
+                if let Some(a) = aux.altitude_m.filter(|a| *a > 0.0) {
+                    q.position.z = -a;
+                }
+                if fused && let Some(att) = aux.attitude {
+                    q.r_bw = rotation_from_euler(&att);
+                }
+                Some(q)
+            }
+        }
+    }
+
+    fn step(&mut self, mat: &Mat, img: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, quality: &mut Quality) -> Result<Result<VoEstimate, DegradeReason>, VoError> {
+        let tracking = self.config.tracking.enabled && self.config.keyframe.enabled;
+        let pyramid = if tracking { Some(Pyramid::new(img, self.config.tracking.tracker.levels)) } else { None };
+
+        // Initialisation: ⁰H_w (Eq. 3.17) on the first usable frame.
+        if self.reference.is_none() {
+            let Some(pose) = self.initial_pose(aux) else { return Ok(Err(DegradeReason::NoAltitude)) };
+            let features = detect_describe(&mut self.detector, &self.freak, mat, img)?;
+            quality.features = features.keypoints.len() as u32;
+            if features.keypoints.len() < self.config.checks.min_inliers {
+                return Ok(Err(DegradeReason::TooFewFeatures));
+            }
+            let h_world = world_to_frame_homography(&self.k, &self.config.mounting, &pose);
+            let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
+            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks });
+            self.previous = None;
+            self.prev_pyramid = pyramid;
+            self.pose = Some(pose);
+            self.last_stamp = Some(stamp_ns);
+            self.degraded_run = 0;
+            return Ok(Ok(VoEstimate {
+                stamp_ns,
+                position_ned: pose.position.into(),
+                attitude: pose.euler(),
+                velocity_body: [0.0; 3],
+                quality: *quality,
+                status: VoStatus::Ok,
+                reason: None,
+                new_reference: true,
+            }));
+        }
+
+        // Frame-to-reference homography.
+        let mut cur_features: Option<Features> = None;
+        let mut used_previous = false;
+        let mut tracking_fell_back = false;
+        let fit = if tracking {
+            let fit = self.fit_tracked(pyramid.as_ref().unwrap(), quality);
+            match fit {
+                Ok(f) => Ok(f),
+                Err(e) => {
+                    // Tracking failed: fall back to detection and matching
+                    // against the keyframe.
+                    let f = detect_describe(&mut self.detector, &self.freak, mat, img)?;
+                    let r = self.fit_matched(self.reference.as_ref().unwrap(), &f, quality).map_err(|_| e);
+                    cur_features = Some(f);
+                    tracking_fell_back = true;
+                    r
+                }
+            }
+        } else {
+            let f = detect_describe(&mut self.detector, &self.freak, mat, img)?;
+            quality.features = f.keypoints.len() as u32;
+            let mut r = self.fit_matched(self.reference.as_ref().unwrap(), &f, quality);
+            if r.is_err()
+                && let Some(prev) = &self.previous
+            {
+                // Keyframe lost: the last good frame is the fallback.
+                if let Ok(fp) = self.fit_matched(prev, &f, quality) {
+                    r = Ok(fp);
+                    used_previous = true;
+                }
+            }
+            cur_features = Some(f);
+            r
+        };
+        let fit = match fit {
+            Ok(f) => f,
+            Err(reason) => return Ok(Err(reason)),
+        };
+        quality.matches = fit.matches as u32;
+        quality.inliers = fit.inliers as u32;
+        quality.reprojection_error_px = fit.rms;
+        quality.features = fit.features as u32;
+
+        // Eq. 3.19 chaining and Eq. 3.20-3.24 decomposition.
+        let base = if used_previous { self.previous.as_ref().unwrap() } else { self.reference.as_ref().unwrap() };
+        let h_world = chain(&fit.h, &base.h_world);
+        let Ok(mut pose) = vehicle_pose_from_homography(&self.k_inv, &self.config.mounting, &h_world) else {
+            return Ok(Err(DegradeReason::DegenerateHomography));
+        };
+        let last = self.pose.unwrap();
+        let dt = self.last_stamp.map(|t| stamp_ns.saturating_sub(t) as f64 * 1e-9).unwrap_or(0.0);
+        // Never a jump: a move faster than the vehicle can fly is a bad fit.
+        let slack_dt = dt.max(0.02) + 0.05 * self.degraded_run as f64 * dt.max(0.02);
+        let dp = (pose.position - last.position).norm();
+        let da = (pose.r_bw * last.r_bw.transpose()).trace().clamp(-1.0, 3.0);
+        let dang = ((da - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
+        if dp > self.config.checks.max_speed_mps * slack_dt + 0.05 || dang > self.config.checks.max_rate_rps * slack_dt + 0.02 || pose.altitude() <= 0.0 {
+            return Ok(Err(DegradeReason::PoseJump));
+        }
+
+        // Fusion (beyond the seed).
+        let mut h_world = h_world;
+        if self.config.fusion.enabled {
+            let fp = &self.config.fusion;
+            let mut changed = false;
+            if let Some(att) = aux.attitude {
+                let e = pose.euler();
+                let blend = |v: f64, m: f64, w: f64| wrap_pi(v + w * wrap_pi(m - v));
+                let fused = Euler::new(blend(e.roll, att.roll, fp.attitude_weight), blend(e.pitch, att.pitch, fp.attitude_weight), blend(e.yaw, att.yaw, fp.yaw_weight));
+                pose.r_bw = rotation_from_euler(&fused);
+                changed = true;
+            }
+            if let Some(a) = aux.altitude_m.filter(|a| *a > 0.0) {
+                pose.position.z += fp.altitude_weight * (-a - pose.position.z);
+                changed = true;
+            }
+            if changed {
+                // Re-anchor the chain on the fused pose (Eq. 3.16) ...
+                h_world = world_to_frame_homography(&self.k, &self.config.mounting, &pose);
+                // ... and the reference it was chained from, so the next
+                // frames matched against it inherit the correction:
+                // ʳH_w = (ⁱH_r)⁻¹ ⁱH_w.
+                if let Some(inv) = fit.h.try_inverse() {
+                    let base = if used_previous { self.previous.as_mut() } else { self.reference.as_mut() };
+                    if let Some(b) = base {
+                        b.h_world = chain(&inv, &h_world);
+                    }
+                }
+            }
+        }
+
+        let v = body_velocity(&last.position, &pose.position, &pose.r_bw, dt);
+        self.pose = Some(pose);
+        self.last_stamp = Some(stamp_ns);
+        self.degraded_run = 0;
+
+        // Reference update.
+        let mut new_reference = false;
+        if self.config.keyframe.enabled {
+            let kf = &self.config.keyframe;
+            let overlap = self.overlap(&fit.h);
+            let first = *self.reference.as_mut().unwrap().first_inliers.get_or_insert(fit.inliers);
+            let refresh = used_previous
+                || tracking_fell_back
+                || fit.inliers < kf.min_inliers
+                || (fit.inliers as f64) < kf.min_inlier_fraction * first as f64
+                || overlap < kf.min_overlap;
+            if refresh {
+                let features = match cur_features.take() {
+                    Some(f) => f,
+                    None => detect_describe(&mut self.detector, &self.freak, mat, img)?,
+                };
+                let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
+                self.reference = Some(Reference { features, h_world, first_inliers: None, tracks });
+                self.previous = None;
+                new_reference = true;
+            } else if let Some(f) = cur_features.take() {
+                self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new() });
+            }
+        } else {
+            // Seed: F_{i−1} ← F_i.
+            let features = cur_features.take().unwrap_or_default();
+            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new() });
+            new_reference = true;
+        }
+        if tracking {
+            self.prev_pyramid = pyramid;
+        }
+        let e = pose.euler();
+        Ok(Ok(VoEstimate {
+            stamp_ns,
+            position_ned: pose.position.into(),
+            attitude: e,
+            velocity_body: v.into(),
+            quality: *quality,
+            status: VoStatus::Ok,
+            reason: None,
+            new_reference,
+        }))
+    }
+
+    /// Fraction of a grid over the reference image that `h` maps inside the
+    /// current image (the overlap of the keyframe rule).
+    fn overlap(&self, h: &Matrix3<f64>) -> f64 {
+        let (w, hh) = (self.camera.width as f64, self.camera.height as f64);
+        let mut inside = 0;
+        let n = 10;
+        for i in 0..n {
+            for j in 0..n {
+                let p = Point2::new((i as f64 + 0.5) * w / n as f64, (j as f64 + 0.5) * hh / n as f64);
+                if let Some(q) = transfer(h, &p)
+                    && q.x >= 0.0
+                    && q.y >= 0.0
+                    && q.x < w
+                    && q.y < hh
+                {
+                    inside += 1;
+                }
+            }
+        }
+        inside as f64 / (n * n) as f64
+    }
+
+    fn check_fit(&self, h: &Matrix3<f64>, n: usize, inliers: usize, rms: f64) -> Result<(), DegradeReason> {
+        let c = &self.config.checks;
+        if inliers < c.min_inliers || (inliers as f64) < c.min_inlier_ratio * n as f64 {
+            return Err(DegradeReason::TooFewInliers);
+        }
+        if rms > c.max_rms_px {
+            return Err(DegradeReason::ReprojectionError);
+        }
+        // Degenerate homography: local area scale at the image centre must
+        // be a plausible change of altitude / tilt, not a fold or collapse.
+        let (cx, cy) = (self.camera.cx, self.camera.cy);
+        let w = h[(2, 0)] * cx + h[(2, 1)] * cy + h[(2, 2)];
+        let det = h.determinant() / w.powi(3);
+        let s2 = c.max_scale_change * c.max_scale_change;
+        if !(det.is_finite() && det > 1.0 / s2 && det < s2) {
+            return Err(DegradeReason::DegenerateHomography);
+        }
+        Ok(())
+    }
+
+    fn fit_matched(&self, reference: &Reference, cur: &Features, quality: &mut Quality) -> Result<StepFit, DegradeReason> {
+        if cur.keypoints.len() < self.config.checks.min_inliers {
+            return Err(DegradeReason::TooFewFeatures);
+        }
+        let m = match_symmetric(&reference.features.descriptors, &cur.descriptors, &self.config.matching);
+        quality.matches = m.len() as u32;
+        if m.len() < self.config.checks.min_inliers {
+            return Err(DegradeReason::TooFewMatches);
+        }
+        let from = pts(&reference.features.keypoints, m.iter().map(|x| x.query));
+        let to = pts(&cur.keypoints, m.iter().map(|x| x.train));
+        let mut rp = self.config.ransac;
+        rp.seed = rp.seed.wrapping_add(self.frame_index);
+        let r = ransac_homography(&from, &to, &rp).map_err(|_| DegradeReason::TooFewInliers)?;
+        quality.inliers = r.inlier_count as u32;
+        quality.reprojection_error_px = r.rms_error_px;
+        self.check_fit(&r.h, m.len(), r.inlier_count, r.rms_error_px)?;
+        Ok(StepFit { h: r.h, matches: m.len(), inliers: r.inlier_count, rms: r.rms_error_px, features: cur.keypoints.len() })
+    }
+
+    fn fit_tracked(&mut self, pyr: &Pyramid, quality: &mut Quality) -> Result<StepFit, DegradeReason> {
+        let Some(prev) = self.prev_pyramid.as_ref() else { return Err(DegradeReason::TooFewMatches) };
+        let reference = self.reference.as_ref().unwrap();
+        let prev_pts: Vec<Point2<f32>> = reference.tracks.iter().map(|t| t.1).collect();
+        let tracked = track_points(prev, pyr, &prev_pts, &self.config.tracking.tracker);
+        let mut kept = Vec::with_capacity(tracked.len());
+        for (t, p) in reference.tracks.iter().zip(tracked) {
+            if let Some(p) = p {
+                kept.push((t.0, p));
+            }
+        }
+        let n = kept.len();
+        quality.matches = n as u32;
+        quality.features = n as u32;
+        if n < self.config.checks.min_inliers {
+            return Err(DegradeReason::TooFewMatches);
+        }
+        let from = pts(&reference.features.keypoints, kept.iter().map(|t| t.0));
+        let to: Vec<Point2<f64>> = kept.iter().map(|t| Point2::new(t.1.x as f64, t.1.y as f64)).collect();
+        let mut rp = self.config.ransac;
+        rp.seed = rp.seed.wrapping_add(self.frame_index);
+        let r = ransac_homography(&from, &to, &rp).map_err(|_| DegradeReason::TooFewInliers)?;
+        quality.inliers = r.inlier_count as u32;
+        quality.reprojection_error_px = r.rms_error_px;
+        self.check_fit(&r.h, n, r.inlier_count, r.rms_error_px)?;
+        // Commit; drop the tracks RANSAC rejected: they drifted or hit a
+        // non-planar point, and would only slow the next frames.
+        self.reference.as_mut().unwrap().tracks = kept.into_iter().zip(&r.inliers).filter(|(_, i)| **i).map(|(t, _)| t).collect();
+        Ok(StepFit { h: r.h, matches: n, inliers: r.inlier_count, rms: r.rms_error_px, features: n })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_round_trips_through_json_and_fills_defaults() {
+        let c = VoConfig::fused();
+        let j = serde_json::to_string(&c).unwrap();
+        let back: VoConfig = serde_json::from_str(&j).unwrap();
+        assert_eq!(back, c);
+        // A partial config takes the seed's defaults for the rest.
+        let p: VoConfig = serde_json::from_str(r#"{"keyframe": {"enabled": true}, "matching": {"ratio": 0.7}}"#).unwrap();
+        assert!(p.keyframe.enabled && !p.fusion.enabled);
+        assert_eq!(p.matching.ratio, 0.7);
+        assert_eq!(p.ransac, RansacParams::default());
+    }
+
+    #[test]
+    fn rejects_bad_construction_input() {
+        let cam = CameraModel::from_hfov(64, 48, 1.0).unwrap();
+        let mut c = VoConfig::seed();
+        c.initial_altitude_m = Some(-1.0);
+        assert!(VisualOdometry::new(c, cam.clone()).is_err());
+        let mut c = VoConfig::seed();
+        c.mounting.camera_from_body = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]];
+        assert!(VisualOdometry::new(c, cam).is_err());
+    }
+}

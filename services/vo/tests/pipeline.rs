@@ -1,0 +1,162 @@
+//! Algorithm 1 end to end on synthetic flights over a real texture (views
+//! rendered with OpenCV's warpPerspective from the true world-to-frame
+//! homography, Eq. 3.16).
+mod common;
+use common::*;
+use nalgebra::Vector3;
+use opencv::prelude::*;
+use vnav_vo::homography::{Mounting, VehiclePose, world_to_frame_homography};
+use vnav_vo::quality::frame_stats;
+use vnav_vo::{AuxMeasurements, CameraModel, Euler, GrayImage, VisualOdometry, VoConfig, VoStatus};
+
+const W: i32 = 320;
+const H: i32 = 240;
+
+fn camera() -> CameraModel {
+    CameraModel::from_hfov(W as u32, H as u32, 64f64.to_radians()).unwrap()
+}
+
+/// The true pose at frame i of an n-frame flight: 1.6 m north, 0.9 m east,
+/// climbing 2.0 → 2.3 m, yawing 0 → 25°, with ±3° roll/pitch oscillations.
+fn truth(i: usize, n: usize) -> (Vector3<f64>, Euler) {
+    let s = i as f64 / (n - 1) as f64;
+    let p = Vector3::new(1.6 * s, 0.9 * s * s, -(2.0 + 0.3 * s));
+    let e = Euler::new(0.05 * (6.0 * s).sin(), -0.05 * (4.0 * s).sin(), 25f64.to_radians() * s);
+    (p, e)
+}
+
+fn frame(scene: &Scene, i: usize, n: usize) -> Vec<u8> {
+    let (p, e) = truth(i, n);
+    let hw = world_to_frame_homography(&camera().k(), &Mounting::default(), &VehiclePose::from_euler(p, &e));
+    bytes(&scene.render(&hw, W, H))
+}
+
+fn run(cfg: VoConfig, scene: &Scene, n: usize, fused: bool) -> (f64, f64, f64) {
+    let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.0), ..cfg }, camera()).unwrap();
+    let (mut sq, mut max_yaw_err, mut dist) = (0.0, 0.0f64, 0.0);
+    let mut last = truth(0, n).0;
+    let mut final_err = 0.0;
+    for i in 0..n {
+        let data = frame(scene, i, n);
+        let img = GrayImage::packed(&data, W as usize, H as usize).unwrap();
+        let (p, e) = truth(i, n);
+        let aux = if fused { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) } } else { AuxMeasurements::default() };
+        let est = vo.process(&img, i as u64 * 33_333_333, &aux).unwrap();
+        assert_eq!(est.status, VoStatus::Ok, "frame {i}: {est:?}");
+        let err = (Vector3::from(est.position_ned) - p).norm();
+        sq += err * err;
+        final_err = err;
+        max_yaw_err = max_yaw_err.max((est.attitude.yaw - e.yaw).abs());
+        dist += (p - last).norm();
+        last = p;
+    }
+    eprintln!("n={n} dist={dist:.3} m  ATE={:.4} m  final={final_err:.4} m ({:.2} %)  max yaw err={:.3}°", (sq / n as f64).sqrt(), 100.0 * final_err / dist, max_yaw_err.to_degrees());
+    ((sq / n as f64).sqrt(), final_err / dist, max_yaw_err)
+}
+
+#[test]
+fn seed_pipeline_follows_a_synthetic_flight() {
+    let scene = Scene::new("gravel.png", 0.006);
+    let (ate, final_frac, yaw_err) = run(VoConfig::seed(), &scene, 30, false);
+    // 1.9 m flight: millimetre-level trajectory error (truth is exact
+    // rendering), final error < 1 % of the distance, yaw within 0.5°.
+    assert!(ate < 0.015, "ATE {ate}");
+    assert!(final_frac < 0.01, "final {final_frac}");
+    assert!(yaw_err < 0.5f64.to_radians());
+}
+
+#[test]
+fn keyframe_and_fused_and_fast_configs_follow_the_flight() {
+    let scene = Scene::new("gravel.png", 0.006);
+    for (name, cfg, fused) in [("keyframe", VoConfig::keyframe(), false), ("fused", VoConfig::fused(), true), ("fast", VoConfig::fast(), false)] {
+        eprint!("{name}: ");
+        let (ate, final_frac, _) = run(cfg, &scene, 30, fused);
+        assert!(ate < 0.015, "{name} ATE {ate}");
+        assert!(final_frac < 0.01, "{name} final {final_frac}");
+    }
+}
+
+#[test]
+fn degraded_frames_keep_the_pose_with_zero_velocity() {
+    let scene = Scene::new("gravel.png", 0.006);
+    let n = 16;
+    let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.0), ..VoConfig::seed() }, camera()).unwrap();
+    let black = vec![0u8; (W * H) as usize];
+    let constant = vec![140u8; (W * H) as usize];
+    let mut blurred_src = Mat::default();
+    let sharp = Mat::new_rows_cols_with_data(H, W, &frame(&scene, 9, n)).unwrap().try_clone().unwrap();
+    opencv::imgproc::gaussian_blur(&sharp, &mut blurred_src, opencv::core::Size::new(0, 0), 4.0, 4.0, opencv::core::BORDER_REFLECT).unwrap();
+    let blurred = bytes(&blurred_src);
+    let s_sharp = frame_stats(&GrayImage::packed(&bytes(&sharp), W as usize, H as usize).unwrap());
+    let s_blur = frame_stats(&GrayImage::packed(&blurred, W as usize, H as usize).unwrap());
+    eprintln!("sharpness: sharp {:.3}, blurred σ=4 {:.4}", s_sharp.sharpness, s_blur.sharpness);
+    let mut held = None;
+    for i in 0..n {
+        let data = match i {
+            5 => black.clone(),
+            6 => constant.clone(),
+            7 => blurred.clone(),
+            _ => frame(&scene, i, n),
+        };
+        let est = vo.process(&GrayImage::packed(&data, W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &AuxMeasurements::default()).unwrap();
+        match i {
+            4 => held = Some(est.position_ned),
+            5..=7 => {
+                assert_eq!(est.status, VoStatus::Degraded, "frame {i}");
+                assert_eq!(est.position_ned, held.unwrap(), "frame {i} moved");
+                assert_eq!(est.velocity_body, [0.0; 3]);
+            }
+            _ => {
+                assert_eq!(est.status, VoStatus::Ok, "frame {i}: {est:?}");
+                let (p, _) = truth(i, n);
+                // After the gap the next good frame is matched against frame 4: no jump.
+                assert!((Vector3::from(est.position_ned) - p).norm() < 0.05, "frame {i}: {:?} vs {p}", est.position_ned);
+            }
+        }
+    }
+}
+
+#[test]
+fn no_altitude_means_lost_until_one_arrives() {
+    let scene = Scene::new("gravel.png", 0.006);
+    let mut vo = VisualOdometry::new(VoConfig::seed(), camera()).unwrap();
+    let data = frame(&scene, 0, 10);
+    let img = GrayImage::packed(&data, W as usize, H as usize).unwrap();
+    let e = vo.process(&img, 0, &AuxMeasurements::default()).unwrap();
+    assert_eq!(e.status, VoStatus::Lost);
+    let e = vo.process(&img, 1, &AuxMeasurements { altitude_m: Some(2.0), ..Default::default() }).unwrap();
+    assert_eq!(e.status, VoStatus::Ok);
+    assert!((e.position_ned[2] + 2.0).abs() < 1e-12);
+    // Wrong frame size is an error, not a panic.
+    assert!(vo.process(&GrayImage::packed(&data[..100], 10, 10).unwrap(), 2, &AuxMeasurements::default()).is_err());
+    assert!(GrayImage::packed(&data[..10], 10, 10).is_err());
+}
+
+#[test]
+fn fusion_corrects_a_wrong_initial_altitude() {
+    // ζ given 20 % too high (2.4 m for 2.0 m) and no measurement with the
+    // first frame: the seed's pipeline scales every displacement by 1.2;
+    // with fusion the altitude sensor (from frame 1 on) pulls z back and,
+    // through the re-anchored homography, the scale of the motion with it.
+    let scene = Scene::new("gravel.png", 0.006);
+    let n = 30;
+    let mut finals = Vec::new();
+    for cfg in [VoConfig::seed(), VoConfig::fused()] {
+        let fused = cfg.fusion.enabled;
+        let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.4), ..cfg }, camera()).unwrap();
+        let mut err = 0.0;
+        for i in 0..n {
+            let data = frame(&scene, i, n);
+            let (p, e) = truth(i, n);
+            let aux = if fused && i > 0 { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) } } else { AuxMeasurements::default() };
+            let est = vo.process(&GrayImage::packed(&data, W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &aux).unwrap();
+            assert_eq!(est.status, VoStatus::Ok, "frame {i}");
+            err = (Vector3::from(est.position_ned) - p).norm();
+        }
+        finals.push(err);
+    }
+    eprintln!("final error with ζ 20 % off: seed {:.3} m, fused {:.3} m", finals[0], finals[1]);
+    // Seed: ≈ 0.2·(1.6, 0.9, 2.3 m) ≈ 0.58 m off; fused: a few centimetres.
+    assert!(finals[0] > 0.4);
+    assert!(finals[1] < 0.1 && finals[1] < 0.2 * finals[0]);
+}
