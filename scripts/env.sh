@@ -3,4 +3,3 @@
 if [ -z "${CARGO_TARGET_DIR:-}" ] && [ -d /var/cache/vnav-target ]; then
   export CARGO_TARGET_DIR=/var/cache/vnav-target
 fi
-export IOX2_LOG_LEVEL="${IOX2_LOG_LEVEL:-Warn}"

@@ -33,6 +33,22 @@ fn buffer_size(class: TopicClass) -> usize {
     }
 }
 
+/// The iceoryx2 config of this host's bus domain. `VNAV_HOST` names the
+/// domain (default: one per machine): processes with different `VNAV_HOST`
+/// share nothing through iceoryx2, which is how tests run several simulated
+/// hosts (network namespaces) on one machine, each with its own bridge.
+pub fn iceoryx2_config() -> Config {
+    // iceoryx2 warns about running on its default config; we mean to.
+    set_log_level_from_env_or(LogLevel::Error);
+    let mut c = Config::global_config().clone();
+    if let Ok(host) = std::env::var("VNAV_HOST") {
+        if let Ok(prefix) = FileName::new(format!("iox2_{host}_").as_bytes()) {
+            c.global.prefix = prefix;
+        }
+    }
+    c
+}
+
 /// One process's attachment to the bus: an iceoryx2 node and the vehicle
 /// namespace its topics live in.
 pub struct Bus {
@@ -48,13 +64,12 @@ impl Bus {
         if vehicle.is_empty() || vehicle.contains(['/', ' ']) {
             bail!("vehicle name {vehicle:?} must be non-empty, without '/' or spaces");
         }
-        // iceoryx2 warns about running on its default config; we mean to.
-        set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = name.try_into().with_context(|| format!("bad node name {name:?}"))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             // Our own event loop handles SIGINT/SIGTERM through the WaitSet.
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .config(&iceoryx2_config())
             .create::<Ipc>()
             .context("creating the iceoryx2 node")?;
         let swept = node.try_cleanup_dead_nodes();
@@ -136,7 +151,7 @@ impl Bus {
             .create()
             .map_err(|e| anyhow::anyhow!("{e:?}"))
             .with_context(|| format!("creating a notifier on {}", spec.name))?;
-        Ok(RawPublisher { spec: spec.clone(), publisher, notifier })
+        Ok(RawPublisher { spec: spec.clone(), inner: std::sync::Arc::new(PublisherPorts { publisher, notifier }) })
     }
 
     /// A subscriber of raw messages on `spec`; late joiners of state topics
@@ -169,7 +184,7 @@ impl Bus {
 pub fn list_topics(namespace: &str) -> Result<Vec<String>> {
     let prefix = format!("{namespace}/");
     let mut names = Vec::new();
-    <Ipc as iceoryx2::service::Service>::list(Config::global_config(), |details| {
+    <Ipc as iceoryx2::service::Service>::list(&iceoryx2_config(), |details| {
         if matches!(
             details.static_details.messaging_pattern(),
             iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_)
@@ -190,8 +205,20 @@ pub fn list_topics(namespace: &str) -> Result<Vec<String>> {
 /// Publishes byte messages on one topic and wakes its subscribers.
 pub struct RawPublisher {
     spec: TopicSpec,
+    inner: std::sync::Arc<PublisherPorts>,
+}
+
+/// The iceoryx2 ports of a publisher, shared with its node's maintenance.
+pub struct PublisherPorts {
     publisher: iceoryx2::port::publisher::Publisher<Ipc, [u8], ()>,
     notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+}
+
+impl PublisherPorts {
+    pub fn update_connections(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.publisher.update_connections();
+    }
 }
 
 impl RawPublisher {
@@ -208,6 +235,7 @@ impl RawPublisher {
             bail!("message of {len} bytes exceeds the {} byte limit of {}", self.spec.max_message_len, self.spec.name);
         }
         let mut sample = self
+            .inner
             .publisher
             .loan_slice_uninit(len)
             .map_err(|e| anyhow::anyhow!("loaning {len} bytes on {}: {e:?}", self.spec.name))?;
@@ -222,8 +250,21 @@ impl RawPublisher {
         // SAFETY: written by `fill` above.
         let sample = unsafe { sample.assume_init() };
         sample.send().map_err(|e| anyhow::anyhow!("sending on {}: {e:?}", self.spec.name))?;
-        self.notifier.notify().map_err(|e| anyhow::anyhow!("notifying {}: {e:?}", self.spec.name))?;
+        self.inner.notifier.notify().map_err(|e| anyhow::anyhow!("notifying {}: {e:?}", self.spec.name))?;
         Ok(())
+    }
+
+    /// Connects subscribers that joined since the last send and hands them
+    /// the topic's history (a state topic's last sample). Sending does this
+    /// too; a publisher that is quiet for a while calls it so late joiners
+    /// are not kept waiting ([`crate::Node::run`] does it every 100 ms).
+    pub fn update_connections(&self) {
+        self.inner.update_connections();
+    }
+
+    /// For the node's maintenance tick.
+    pub fn ports(&self) -> std::sync::Weak<PublisherPorts> {
+        std::sync::Arc::downgrade(&self.inner)
     }
 
     /// Publishes an already encoded message (bridge, replay, typed messages).

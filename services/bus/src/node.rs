@@ -75,6 +75,7 @@ pub struct Node {
     restarts: u32,
     config_path: Option<PathBuf>,
     status: Status,
+    publishers: Vec<std::sync::Weak<crate::ipc::PublisherPorts>>,
 }
 
 /// Sets up logging once: one line per event on stderr, prefixed by the service.
@@ -114,6 +115,7 @@ impl Node {
             restarts,
             config_path,
             status: Status::default(),
+            publishers: Vec::new(),
         })
     }
 
@@ -153,12 +155,16 @@ impl Node {
         FrameSubscriber::new(&self.bus, topic, self.drops.clone())
     }
 
-    pub fn publisher<M: Message>(&self, topic: &Topic<M>) -> Result<Publisher<M>> {
-        Publisher::new(&self.bus, topic)
+    pub fn publisher<M: Message>(&mut self, topic: &Topic<M>) -> Result<Publisher<M>> {
+        let p = Publisher::new(&self.bus, topic)?;
+        self.publishers.push(p.raw().ports());
+        Ok(p)
     }
 
-    pub fn frame_publisher(&self, topic: &Topic<Frame>) -> Result<FramePublisher> {
-        FramePublisher::new(&self.bus, topic)
+    pub fn frame_publisher(&mut self, topic: &Topic<Frame>) -> Result<FramePublisher> {
+        let p = FramePublisher::new(&self.bus, topic)?;
+        self.publishers.push(p.raw().ports());
+        Ok(p)
     }
 
     fn heartbeat(&mut self, loop_hz: f64) {
@@ -202,6 +208,8 @@ impl Node {
             guards.push(g);
         }
         let heartbeat = waitset.attach_interval(Duration::from_secs(1)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        // Quiet publishers still hand their history to late joiners.
+        let maintenance = waitset.attach_interval(Duration::from_millis(100)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let ticker = match tick {
             Some(t) => Some(waitset.attach_interval(t).map_err(|e| anyhow::anyhow!("{e:?}"))?),
             None => None,
@@ -238,6 +246,7 @@ impl Node {
         while !stop {
             let mut due_heartbeat = false;
             let mut due_tick = false;
+            let mut due_maintenance = false;
             let mut woken = Vec::new();
             let result = waitset.wait_and_process_once_with_timeout(
                 |id| {
@@ -249,6 +258,9 @@ impl Node {
                     }
                     if id.has_event_from(&heartbeat) {
                         due_heartbeat = true;
+                    }
+                    if id.has_event_from(&maintenance) {
+                        due_maintenance = true;
                     }
                     if let Some(t) = &ticker {
                         if id.has_event_from(t) {
@@ -277,6 +289,16 @@ impl Node {
             }
             if due_tick && !stop && !dispatch(Event::Tick, &mut self.status, &mut events) {
                 stop = true;
+            }
+            if due_maintenance {
+                self.publishers.retain(|w| match w.upgrade() {
+                    Some(p) => {
+                        p.update_connections();
+                        true
+                    }
+                    None => false,
+                });
+                self.health.raw().update_connections();
             }
             if due_heartbeat {
                 let dt = period_start.elapsed().as_secs_f64().max(1e-3);

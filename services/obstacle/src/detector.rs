@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::ObstacleError;
 use crate::expansion::{
-    FreeZones, KeypointMatch, OuterPoints, Point2, SizeAverage, Thresholds, collision_state, convex_hull, free_zones, growing_matches, outer_points, ratio_c, ratio_mkp,
-    very_close,
+    FreeZones, KeypointMatch, OuterPoints, Point2, SizeAverage, Thresholds, collision_state, convex_hull, free_zones, growing_matches, outer_points, ratio_c,
+    ratio_mkp, very_close,
 };
 use crate::features::{FeatureExtractor, FeatureParams, FrameFeatures, MatchParams, Matcher};
 use crate::roi::{CameraIntrinsics, Roi, diagonal_fov_roi};
@@ -107,7 +107,11 @@ impl Default for ObstacleConfig {
 impl ObstacleConfig {
     /// The seed's algorithm as written (`Rule::Seed`, 120 ms, ratio 0.28).
     pub fn seed() -> Self {
-        Self { rule: Rule::Seed, matching: MatchParams { ratio: 0.28, symmetric: true }, ..Self::default() }
+        Self {
+            rule: Rule::Seed,
+            matching: MatchParams { ratio: 0.28, symmetric: true },
+            ..Self::default()
+        }
     }
 
     fn validate(&self) -> Result<(), ObstacleError> {
@@ -124,7 +128,11 @@ impl ObstacleConfig {
             && self.max_ring_frames >= 2
             && self.thresholds.c > 1.0
             && self.thresholds.very_close_c > 1.0;
-        if ok { Ok(()) } else { Err(ObstacleError::InvalidInput(format!("bad obstacle config {self:?}"))) }
+        if ok {
+            Ok(())
+        } else {
+            Err(ObstacleError::InvalidInput(format!("bad obstacle config {self:?}")))
+        }
     }
 }
 
@@ -261,7 +269,12 @@ impl ObstacleDetector {
                 };
                 let (mkp, c) = map(t.mkp, t.c, self.config.detection_distance_m);
                 let (vmkp, vc) = map(t.very_close_mkp, t.very_close_c, self.config.very_close_distance_m);
-                Thresholds { mkp, c, very_close_mkp: vmkp, very_close_c: vc }
+                Thresholds {
+                    mkp,
+                    c,
+                    very_close_mkp: vmkp,
+                    very_close_c: vc,
+                }
             }
         }
     }
@@ -271,10 +284,21 @@ impl ObstacleDetector {
     /// the camera axis if known. `Ok(None)` until a past frame about the
     /// wanted interval old is in the ring. A stamp not after the previous one
     /// (a replay restarting) empties the ring.
-    pub fn process(&mut self, frame: &[u8], width: usize, height: usize, stride: usize, stamp_ns: u64, speed_mps: Option<f64>) -> Result<Option<Detection>, ObstacleError> {
+    pub fn process(
+        &mut self,
+        frame: &[u8],
+        width: usize,
+        height: usize,
+        stride: usize,
+        stamp_ns: u64,
+        speed_mps: Option<f64>,
+    ) -> Result<Option<Detection>, ObstacleError> {
         let t0 = Instant::now();
         if width != self.camera.width as usize || height != self.camera.height as usize {
-            return Err(ObstacleError::InvalidInput(format!("frame {width}x{height}, camera is {}x{}", self.camera.width, self.camera.height)));
+            return Err(ObstacleError::InvalidInput(format!(
+                "frame {width}x{height}, camera is {}x{}",
+                self.camera.width, self.camera.height
+            )));
         }
         let current = self.extractor.extract(frame, width, height, stride)?;
         if self.ring.back().is_some_and(|s| s.stamp_ns >= stamp_ns) {
@@ -304,7 +328,15 @@ impl ObstacleDetector {
     }
 
     /// Compares two frames' features (`age_s` apart).
-    pub fn evaluate(&self, previous: &FrameFeatures, previous_stamp_ns: u64, current: &FrameFeatures, stamp_ns: u64, age_s: f64, speed_mps: Option<f64>) -> Result<Detection, ObstacleError> {
+    pub fn evaluate(
+        &self,
+        previous: &FrameFeatures,
+        previous_stamp_ns: u64,
+        current: &FrameFeatures,
+        stamp_ns: u64,
+        age_s: f64,
+        speed_mps: Option<f64>,
+    ) -> Result<Detection, ObstacleError> {
         let (v, assumed) = self.effective_speed(speed_mps);
         let thresholds = self.thresholds_for(age_s, v);
         let mut d = Detection {

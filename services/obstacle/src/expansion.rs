@@ -56,7 +56,11 @@ impl KeypointMatch {
 /// Eq. 4.2: keep the matches whose keypoint size grew from the earlier to
 /// the current frame.
 pub fn growing_matches(matches: &[KeypointMatch]) -> Vec<KeypointMatch> {
-    matches.iter().copied().filter(|m| m.previous.size > 0.0 && m.current.size > m.previous.size).collect()
+    matches
+        .iter()
+        .copied()
+        .filter(|m| m.previous.size > 0.0 && m.current.size > m.previous.size)
+        .collect()
 }
 
 /// Eq. 4.3: the convex hull of the points (Andrew's monotone chain),
@@ -139,7 +143,11 @@ pub fn trimmed_mean_sorted(sorted: &[f64], frac: f64) -> f64 {
     let n = sorted.len();
     let cut = ((n as f64) * frac.clamp(0.0, 0.5)).floor() as usize;
     if 2 * cut >= n {
-        return if n % 2 == 1 { sorted[n / 2] } else { 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]) };
+        return if n % 2 == 1 {
+            sorted[n / 2]
+        } else {
+            0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+        };
     }
     let kept = &sorted[cut..n - cut];
     kept.iter().sum::<f64>() / kept.len() as f64
@@ -167,7 +175,12 @@ pub struct Thresholds {
 
 impl Thresholds {
     /// The seed's empirical values (Eq. 4.7, Sec. 5.3).
-    pub const SEED: Thresholds = Thresholds { mkp: 1.2, c: 1.7, very_close_mkp: 1.5, very_close_c: 2.0 };
+    pub const SEED: Thresholds = Thresholds {
+        mkp: 1.2,
+        c: 1.7,
+        very_close_mkp: 1.5,
+        very_close_c: 2.0,
+    };
 }
 
 impl Default for Thresholds {
@@ -199,7 +212,12 @@ pub struct OuterPoints {
 /// `P_l, P_r, P_u, P_d` of the points (a hull or any set). `None` if empty.
 pub fn outer_points(points: &[Point2]) -> Option<OuterPoints> {
     let first = *points.first()?;
-    let mut o = OuterPoints { left: first, right: first, up: first, down: first };
+    let mut o = OuterPoints {
+        left: first,
+        right: first,
+        up: first,
+        down: first,
+    };
     for &p in &points[1..] {
         if p.x < o.left.x {
             o.left = p;
@@ -265,7 +283,16 @@ pub fn free_zones(o: &OuterPoints, roi: &Roi) -> FreeZones {
     let right = Rect { x0: r, y0: u, x1: rx1, y1: d };
     let up = Rect { x0: l, y0: ry0, x1: r, y1: u };
     let down = Rect { x0: l, y0: d, x1: r, y1: ry1 };
-    FreeZones { left, right, up, down, tau_l: left.width(), tau_r: right.width(), tau_u: up.height(), tau_d: down.height() }
+    FreeZones {
+        left,
+        right,
+        up,
+        down,
+        tau_l: left.width(),
+        tau_r: right.width(),
+        tau_u: up.height(),
+        tau_d: down.height(),
+    }
 }
 
 #[cfg(test)]
@@ -287,14 +314,27 @@ mod tests {
         let l = [p(0.0, 0.0), p(3.0, 0.0), p(3.0, 1.0), p(1.0, 1.0), p(1.0, 3.0), p(0.0, 3.0)];
         assert_eq!(shoelace_area(&l), 5.0);
         // Regular hexagon of circumradius 2: 3√3/2 · 4.
-        let hex: Vec<Point2> = (0..6).map(|i| (i as f64 * std::f64::consts::PI / 3.0)).map(|a| p(2.0 * a.cos(), 2.0 * a.sin())).collect();
+        let hex: Vec<Point2> = (0..6)
+            .map(|i| i as f64 * std::f64::consts::PI / 3.0)
+            .map(|a| p(2.0 * a.cos(), 2.0 * a.sin()))
+            .collect();
         assert!((shoelace_area(&hex) - 6.0 * 3f64.sqrt()).abs() < 1e-12);
         assert_eq!(shoelace_area(&[p(0.0, 0.0), p(1.0, 1.0)]), 0.0);
     }
 
     #[test]
     fn hull_drops_interior_and_collinear_points() {
-        let pts = [p(0.0, 0.0), p(10.0, 0.0), p(5.0, 0.0), p(10.0, 10.0), p(0.0, 10.0), p(5.0, 5.0), p(3.0, 7.0), p(0.0, 5.0), p(10.0, 10.0)];
+        let pts = [
+            p(0.0, 0.0),
+            p(10.0, 0.0),
+            p(5.0, 0.0),
+            p(10.0, 10.0),
+            p(0.0, 10.0),
+            p(5.0, 5.0),
+            p(3.0, 7.0),
+            p(0.0, 5.0),
+            p(10.0, 10.0),
+        ];
         let h = convex_hull(&pts);
         assert_eq!(h.len(), 4, "{h:?}");
         for c in [p(0.0, 0.0), p(10.0, 0.0), p(10.0, 10.0), p(0.0, 10.0)] {
@@ -337,7 +377,10 @@ mod tests {
 
     #[test]
     fn growing_filter_eq_4_2() {
-        let k = |s1: f64, s2: f64| KeypointMatch { previous: SizedPoint::new(0.0, 0.0, s1), current: SizedPoint::new(0.0, 0.0, s2) };
+        let k = |s1: f64, s2: f64| KeypointMatch {
+            previous: SizedPoint::new(0.0, 0.0, s1),
+            current: SizedPoint::new(0.0, 0.0, s2),
+        };
         let g = growing_matches(&[k(2.0, 3.0), k(3.0, 3.0), k(3.0, 2.0), k(0.0, 1.0), k(1.0, 1.1)]);
         assert_eq!(g.len(), 2);
         assert_eq!(g[1].current.size, 1.1);
@@ -346,16 +389,56 @@ mod tests {
     #[test]
     fn free_zones_of_a_known_placement() {
         // ROI 100..300 × 50..200; obstacle hull spanning x 150..220, y 80..170.
-        let roi = Roi { x: 100, y: 50, width: 200, height: 150 };
+        let roi = Roi {
+            x: 100,
+            y: 50,
+            width: 200,
+            height: 150,
+        };
         let hull = convex_hull(&[p(150.0, 120.0), p(220.0, 100.0), p(180.0, 80.0), p(190.0, 170.0), p(170.0, 130.0)]);
         let o = outer_points(&hull).unwrap();
-        assert_eq!((o.left, o.right, o.up, o.down), (p(150.0, 120.0), p(220.0, 100.0), p(180.0, 80.0), p(190.0, 170.0)));
+        assert_eq!(
+            (o.left, o.right, o.up, o.down),
+            (p(150.0, 120.0), p(220.0, 100.0), p(180.0, 80.0), p(190.0, 170.0))
+        );
         let z = free_zones(&o, &roi);
         assert_eq!((z.tau_l, z.tau_r, z.tau_u, z.tau_d), (50.0, 80.0, 30.0, 30.0));
-        assert_eq!(z.left, Rect { x0: 100.0, y0: 80.0, x1: 150.0, y1: 170.0 });
-        assert_eq!(z.right, Rect { x0: 220.0, y0: 80.0, x1: 300.0, y1: 170.0 });
-        assert_eq!(z.up, Rect { x0: 150.0, y0: 50.0, x1: 220.0, y1: 80.0 });
-        assert_eq!(z.down, Rect { x0: 150.0, y0: 170.0, x1: 220.0, y1: 200.0 });
+        assert_eq!(
+            z.left,
+            Rect {
+                x0: 100.0,
+                y0: 80.0,
+                x1: 150.0,
+                y1: 170.0
+            }
+        );
+        assert_eq!(
+            z.right,
+            Rect {
+                x0: 220.0,
+                y0: 80.0,
+                x1: 300.0,
+                y1: 170.0
+            }
+        );
+        assert_eq!(
+            z.up,
+            Rect {
+                x0: 150.0,
+                y0: 50.0,
+                x1: 220.0,
+                y1: 80.0
+            }
+        );
+        assert_eq!(
+            z.down,
+            Rect {
+                x0: 150.0,
+                y0: 170.0,
+                x1: 220.0,
+                y1: 200.0
+            }
+        );
         // An obstacle overflowing the ROI on the left leaves no left zone.
         let o2 = OuterPoints { left: p(90.0, 100.0), ..o };
         assert_eq!(free_zones(&o2, &roi).tau_l, 0.0);

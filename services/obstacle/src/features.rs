@@ -42,7 +42,14 @@ pub struct FeatureParams {
 
 impl Default for FeatureParams {
     fn default() -> Self {
-        Self { max_features: 400, downscale: 0.5, n_octave_layers: 3, contrast_threshold: 0.03, edge_threshold: 10.0, sigma: 1.6 }
+        Self {
+            max_features: 400,
+            downscale: 0.5,
+            n_octave_layers: 3,
+            contrast_threshold: 0.03,
+            edge_threshold: 10.0,
+            sigma: 1.6,
+        }
     }
 }
 
@@ -60,7 +67,7 @@ pub struct MatchParams {
 
 impl Default for MatchParams {
     fn default() -> Self {
-        Self { ratio: 0.75, symmetric: true }
+        Self { ratio: 0.7, symmetric: true }
     }
 }
 
@@ -111,10 +118,16 @@ impl FeatureExtractor {
         if !(params.downscale > 0.0 && params.downscale <= 1.0) {
             return Err(ObstacleError::InvalidInput(format!("downscale {} outside (0, 1]", params.downscale)));
         }
-        if params.n_octave_layers < 1 || !(params.sigma > 0.0) {
+        if params.n_octave_layers < 1 || params.sigma.is_nan() || params.sigma <= 0.0 {
             return Err(ObstacleError::InvalidInput("SIFT needs ≥ 1 octave layer and sigma > 0".into()));
         }
-        let sift = SIFT::create(params.max_features as i32, params.n_octave_layers, params.contrast_threshold, params.edge_threshold, params.sigma)?;
+        let sift = SIFT::create(
+            params.max_features as i32,
+            params.n_octave_layers,
+            params.contrast_threshold,
+            params.edge_threshold,
+            params.sigma,
+        )?;
         Ok(Self { sift, params, roi })
     }
 
@@ -133,7 +146,10 @@ impl FeatureExtractor {
         let s = self.params.downscale;
         let mut small = Mat::default();
         let src: &Mat = if s < 1.0 {
-            let sz = Size::new(((roi_img.cols() as f64) * s).round().max(1.0) as i32, ((roi_img.rows() as f64) * s).round().max(1.0) as i32);
+            let sz = Size::new(
+                ((roi_img.cols() as f64) * s).round().max(1.0) as i32,
+                ((roi_img.rows() as f64) * s).round().max(1.0) as i32,
+            );
             imgproc::resize(roi_img, &mut small, sz, 0.0, 0.0, imgproc::INTER_AREA)?;
             &small
         } else {
@@ -141,14 +157,19 @@ impl FeatureExtractor {
         };
         let mut kps = Vector::<KeyPoint>::new();
         let mut descriptors = Mat::default();
-        self.sift.detect_and_compute(src, &opencv::core::no_array(), &mut kps, &mut descriptors, false)?;
+        self.sift
+            .detect_and_compute(src, &opencv::core::no_array(), &mut kps, &mut descriptors, false)?;
         let (sx, sy) = (roi_img.cols() as f64 / src.cols() as f64, roi_img.rows() as f64 / src.rows() as f64);
         let keypoints = kps
             .iter()
             .map(|k| {
                 let p = k.pt();
                 // Pixel centres: full = roi origin + (small + 0.5)·scale − 0.5.
-                SizedPoint::new(self.roi.x as f64 + (p.x as f64 + 0.5) * sx - 0.5, self.roi.y as f64 + (p.y as f64 + 0.5) * sy - 0.5, k.size() as f64 * 0.5 * (sx + sy))
+                SizedPoint::new(
+                    self.roi.x as f64 + (p.x as f64 + 0.5) * sx - 0.5,
+                    self.roi.y as f64 + (p.y as f64 + 0.5) * sy - 0.5,
+                    k.size() as f64 * 0.5 * (sx + sy),
+                )
             })
             .collect();
         Ok(FrameFeatures { keypoints, descriptors })
@@ -166,7 +187,10 @@ impl Matcher {
         if !(params.ratio > 0.0 && params.ratio <= 1.0) {
             return Err(ObstacleError::InvalidInput(format!("distance ratio {} outside (0, 1]", params.ratio)));
         }
-        Ok(Self { bf: BFMatcher::new(opencv::core::NORM_L2, false)?, params })
+        Ok(Self {
+            bf: BFMatcher::new(opencv::core::NORM_L2, false)?,
+            params,
+        })
     }
 
     pub fn params(&self) -> &MatchParams {
@@ -180,10 +204,12 @@ impl Matcher {
             return Ok(Vec::new());
         }
         let mut knn = Vector::<Vector<DMatch>>::new();
-        self.bf.knn_train_match(&current.descriptors, &previous.descriptors, &mut knn, 2, &opencv::core::no_array(), false)?;
+        self.bf
+            .knn_train_match(&current.descriptors, &previous.descriptors, &mut knn, 2, &opencv::core::no_array(), false)?;
         let reverse_best: Option<Vec<i32>> = if self.params.symmetric {
             let mut rev = Vector::<DMatch>::new();
-            self.bf.train_match(&previous.descriptors, &current.descriptors, &mut rev, &opencv::core::no_array())?;
+            self.bf
+                .train_match(&previous.descriptors, &current.descriptors, &mut rev, &opencv::core::no_array())?;
             let mut best = vec![-1; previous.keypoints.len()];
             for d in rev.iter() {
                 if let Some(b) = best.get_mut(d.query_idx as usize) {

@@ -39,7 +39,14 @@ impl CameraIntrinsics {
         }
         let half_diag = 0.5 * (width as f64).hypot(height as f64);
         let f = half_diag / (0.5 * diagonal_fov_deg.to_radians()).tan();
-        Ok(Self { fx: f, fy: f, cx: 0.5 * width as f64, cy: 0.5 * height as f64, width, height })
+        Ok(Self {
+            fx: f,
+            fy: f,
+            cx: 0.5 * width as f64,
+            cy: 0.5 * height as f64,
+            width,
+            height,
+        })
     }
 
     pub fn validate(&self) -> Result<(), ObstacleError> {
@@ -53,13 +60,20 @@ impl CameraIntrinsics {
             && self.cy.is_finite()
             && (0.0..=self.width as f64).contains(&self.cx)
             && (0.0..=self.height as f64).contains(&self.cy);
-        if ok { Ok(()) } else { Err(ObstacleError::InvalidInput(format!("bad intrinsics {self:?}"))) }
+        if ok {
+            Ok(())
+        } else {
+            Err(ObstacleError::InvalidInput(format!("bad intrinsics {self:?}")))
+        }
     }
 
     /// Diagonal FOV (degrees) of the whole image about the principal point
     /// (corner to corner through the axis, for a centred principal point).
     pub fn diagonal_fov_deg(&self) -> f64 {
-        2.0 * (0.5 * self.width as f64 / self.fx).hypot(0.5 * self.height as f64 / self.fy).atan().to_degrees()
+        2.0 * (0.5 * self.width as f64 / self.fx)
+            .hypot(0.5 * self.height as f64 / self.fy)
+            .atan()
+            .to_degrees()
     }
 }
 
@@ -95,7 +109,12 @@ pub fn diagonal_fov_roi(cam: &CameraIntrinsics, roi_fov_deg: f64) -> Result<Roi,
     let (w, h) = (cam.width as f64, cam.height as f64);
     let k = (0.5 * roi_fov_deg.to_radians()).tan() / (0.5 * w / cam.fx).hypot(0.5 * h / cam.fy);
     if k >= 1.0 {
-        return Ok(Roi { x: 0, y: 0, width: cam.width, height: cam.height });
+        return Ok(Roi {
+            x: 0,
+            y: 0,
+            width: cam.width,
+            height: cam.height,
+        });
     }
     let (a, b) = (0.5 * k * w, 0.5 * k * h);
     // Round the edges outward-inclusive to whole pixels, then clamp.
@@ -104,9 +123,18 @@ pub fn diagonal_fov_roi(cam: &CameraIntrinsics, roi_fov_deg: f64) -> Result<Roi,
     let y0 = (cam.cy - b).round().clamp(0.0, h);
     let y1 = (cam.cy + b).round().clamp(0.0, h);
     if x1 - x0 < 8.0 || y1 - y0 < 8.0 {
-        return Err(ObstacleError::InvalidInput(format!("ROI of {roi_fov_deg}° is under 8 px: {:.0}x{:.0}", x1 - x0, y1 - y0)));
+        return Err(ObstacleError::InvalidInput(format!(
+            "ROI of {roi_fov_deg}° is under 8 px: {:.0}x{:.0}",
+            x1 - x0,
+            y1 - y0
+        )));
     }
-    Ok(Roi { x: x0 as u32, y: y0 as u32, width: (x1 - x0) as u32, height: (y1 - y0) as u32 })
+    Ok(Roi {
+        x: x0 as u32,
+        y: y0 as u32,
+        width: (x1 - x0) as u32,
+        height: (y1 - y0) as u32,
+    })
 }
 
 #[cfg(test)]
@@ -138,7 +166,14 @@ mod tests {
     #[test]
     fn anisotropic_off_centre_intrinsics() {
         // fx ≠ fy and an off-centre principal point: the corners are still 31° off axis.
-        let cam = CameraIntrinsics { fx: 400.0, fy: 380.0, cx: 330.0, cy: 235.0, width: 640, height: 480 };
+        let cam = CameraIntrinsics {
+            fx: 400.0,
+            fy: 380.0,
+            cx: 330.0,
+            cy: 235.0,
+            width: 640,
+            height: 480,
+        };
         let roi = diagonal_fov_roi(&cam, 62.0).unwrap();
         let c = off_axis_deg(&cam, roi.x as f64, roi.y as f64);
         let d = off_axis_deg(&cam, roi.x_end() as f64, roi.y_end() as f64);
@@ -150,7 +185,15 @@ mod tests {
     #[test]
     fn wide_roi_is_whole_image_and_bad_input_errors() {
         let cam = CameraIntrinsics::from_diagonal_fov(640, 360, 92.0).unwrap();
-        assert_eq!(diagonal_fov_roi(&cam, 100.0).unwrap(), Roi { x: 0, y: 0, width: 640, height: 360 });
+        assert_eq!(
+            diagonal_fov_roi(&cam, 100.0).unwrap(),
+            Roi {
+                x: 0,
+                y: 0,
+                width: 640,
+                height: 360
+            }
+        );
         assert!(diagonal_fov_roi(&cam, 0.0).is_err());
         assert!(diagonal_fov_roi(&cam, 0.5).is_err());
         let bad = CameraIntrinsics { fx: -1.0, ..cam };

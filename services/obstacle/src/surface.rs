@@ -77,12 +77,22 @@ impl Surface {
     }
 }
 
-fn is_inlier(m: &KeypointMatch, s: f64, t: Point2, p: &SurfaceParams) -> bool {
+/// How far a match is from the model, in units of its tolerances: position
+/// and size each ≤ 1 for an inlier. `None` for an outlier.
+fn misfit(m: &KeypointMatch, s: f64, t: Point2, p: &SurfaceParams) -> Option<f64> {
     let (qx, qy) = (s * m.previous.x + t.x, s * m.previous.y + t.y);
     let flow = (qx - m.previous.x).hypot(qy - m.previous.y);
-    let res = (m.current.x - qx).hypot(m.current.y - qy);
+    let pos = (m.current.x - qx).hypot(m.current.y - qy) / (p.pos_tol_px + p.flow_rel_tol * flow);
     let r = m.size_ratio();
-    res <= p.pos_tol_px + p.flow_rel_tol * flow && r > 0.0 && (r.ln() - s.ln()).abs() <= p.size_log_tol
+    if r.is_nan() || r <= 0.0 {
+        return None;
+    }
+    let size = (r.ln() - s.ln()).abs() / p.size_log_tol;
+    (pos <= 1.0 && size <= 1.0).then_some(pos + size)
+}
+
+fn is_inlier(m: &KeypointMatch, s: f64, t: Point2, p: &SurfaceParams) -> bool {
+    misfit(m, s, t, p).is_some()
 }
 
 /// Least-squares `(s, t)` of `p₂ = s·p₁ + t` over the given matches.
@@ -135,7 +145,10 @@ pub fn fit_surfaces(matches: &[KeypointMatch], p: &SurfaceParams) -> Vec<Surface
             if !(0.5..=3.0).contains(&s) {
                 continue;
             }
-            let t = Point2::new(0.5 * (a.current.x + b.current.x - s * (a.previous.x + b.previous.x)), 0.5 * (a.current.y + b.current.y - s * (a.previous.y + b.previous.y)));
+            let t = Point2::new(
+                0.5 * (a.current.x + b.current.x - s * (a.previous.x + b.previous.x)),
+                0.5 * (a.current.y + b.current.y - s * (a.previous.y + b.previous.y)),
+            );
             let count = remaining.iter().filter(|&&i| is_inlier(&matches[i], s, t, p)).count();
             if best.is_none_or(|(c, _, _)| count > c) {
                 best = Some((count, s, t));
@@ -156,15 +169,38 @@ pub fn fit_surfaces(matches: &[KeypointMatch], p: &SurfaceParams) -> Vec<Surface
             (s, t, inliers) = (s2, t2, next);
         }
         remaining.retain(|i| !inliers.contains(i));
-        out.push(Surface { scale: s, translation: t, inliers });
+        out.push(Surface {
+            scale: s,
+            translation: t,
+            inliers,
+        });
     }
+    // Sequential extraction hands a match that fits two models (e.g. points
+    // near the focus of expansion, where every model barely moves) to the
+    // first one found; give each to the model it fits best instead.
+    let assigned: Vec<Option<usize>> = (0..matches.len())
+        .map(|i| {
+            out.iter()
+                .enumerate()
+                .filter_map(|(k, m)| misfit(&matches[i], m.scale, m.translation, p).map(|f| (k, f)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(k, _)| k)
+        })
+        .collect();
+    for (k, surf) in out.iter_mut().enumerate() {
+        surf.inliers = (0..matches.len()).filter(|&i| assigned[i] == Some(k)).collect();
+    }
+    out.retain(|s| s.inliers.len() >= min_points);
     out
 }
 
 /// The approaching surface: the fastest-expanding model (`scale > 1`) with
 /// at least `min_points` inliers.
 pub fn approaching_surface(matches: &[KeypointMatch], p: &SurfaceParams) -> Option<Surface> {
-    fit_surfaces(matches, p).into_iter().filter(|s| s.scale > 1.0 && s.inliers.len() >= p.min_points).max_by(|a, b| a.scale.total_cmp(&b.scale))
+    fit_surfaces(matches, p)
+        .into_iter()
+        .filter(|s| s.scale > 1.0 && s.inliers.len() >= p.min_points)
+        .max_by(|a, b| a.scale.total_cmp(&b.scale))
 }
 
 #[cfg(test)]
@@ -180,7 +216,10 @@ mod tests {
 
     fn scaled(pts: &[Point2], s: f64, e: Point2, size: f64) -> Vec<KeypointMatch> {
         pts.iter()
-            .map(|q| KeypointMatch { previous: SizedPoint::new(q.x, q.y, size), current: SizedPoint::new(e.x + s * (q.x - e.x), e.y + s * (q.y - e.y), size * s) })
+            .map(|q| KeypointMatch {
+                previous: SizedPoint::new(q.x, q.y, size),
+                current: SizedPoint::new(e.x + s * (q.x - e.x), e.y + s * (q.y - e.y), size * s),
+            })
             .collect()
     }
 
@@ -199,22 +238,29 @@ mod tests {
         let a = grid(15, 150.0, 80.0, 340.0, 200.0, 3);
         let b = grid(15, 150.0, 80.0, 340.0, 200.0, 4);
         for (i, (p, q)) in a.iter().zip(&b).enumerate() {
-            m.push(KeypointMatch { previous: SizedPoint::new(p.x, p.y, 3.0), current: SizedPoint::new(q.x, q.y, 3.0 + 0.2 * i as f64) });
+            m.push(KeypointMatch {
+                previous: SizedPoint::new(p.x, p.y, 3.0),
+                current: SizedPoint::new(q.x, q.y, 3.0 + 0.2 * i as f64),
+            });
         }
         let s = approaching_surface(&m, &SurfaceParams::default()).expect("surface");
         assert!((s.scale - 1.3).abs() < 1e-6, "{}", s.scale);
         let foe = s.focus_of_expansion().unwrap();
         assert!((foe.x - 320.0).abs() < 1e-3 && (foe.y - 180.0).abs() < 1e-3);
         // Every obstacle point and (almost) nothing else.
-        assert!(s.inliers.iter().filter(|&&i| i < 40).count() == 40);
+        let on = s.inliers.iter().filter(|&&i| i < 40).count();
+        assert!(on == 40, "{on} of 40, {} total", s.inliers.len());
         assert!(s.inliers.len() <= 42, "{}", s.inliers.len());
     }
 
     #[test]
-    fn static_scene_has_no_approaching_surface_beyond_noise() {
+    fn static_scene_is_one_surface_at_scale_one() {
         let pts = grid(80, 100.0, 50.0, 400.0, 250.0, 9);
         let m = scaled(&pts, 1.0, Point2::new(0.0, 0.0), 4.0);
-        // scale exactly 1 is not > 1: no approaching surface.
-        assert!(approaching_surface(&m, &SurfaceParams::default()).is_none());
+        // One surface holding every point, at scale 1 (to rounding).
+        let f = fit_surfaces(&m, &SurfaceParams::default());
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].inliers.len(), 80);
+        assert!((f[0].scale - 1.0).abs() < 1e-9 && f[0].focus_of_expansion().is_none());
     }
 }

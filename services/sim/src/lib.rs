@@ -20,6 +20,7 @@
 //! * a start above the ground spawns the vehicle armed and hovering in Hold;
 //! * determinism: one `u64` seed, one ChaCha8 stream per noise source.
 pub mod autopilot;
+pub mod mav;
 pub mod quad;
 pub mod render;
 pub mod sensors;

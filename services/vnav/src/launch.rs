@@ -73,11 +73,9 @@ fn default_vehicle() -> String {
 #[derive(Clone, Debug, Deserialize)]
 pub struct DeployFile {
     pub deploy: DeployHeader,
+    /// Other tables (`[link]`, `[mission]`, ...) are for other tools and ignored here.
     #[serde(default, rename = "service")]
     pub services: Vec<ServiceSpec>,
-    /// Tables other tools read from the same file (e.g. `[link]`, `[mission]`).
-    #[serde(flatten)]
-    pub other: toml::Table,
 }
 
 impl DeployFile {
@@ -290,7 +288,6 @@ mod tests {
         assert_eq!(d.services[0].restart, Restart::Always);
         assert_eq!(d.services[1].restart, Restart::OnFailure);
         assert_eq!(d.services[1].restart_delay_ms, 200);
-        assert!(d.other.contains_key("link"));
         assert!(toml::from_str::<DeployFile>("[deploy]\nname='x'\n[[service]]\nname='a'\ncommand='x'\nrestart='sometimes'").is_err());
     }
 }

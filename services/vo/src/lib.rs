@@ -17,6 +17,7 @@
 //! | [`ransac`] | RANSAC/MSAC, symmetric transfer error | Eq. 3.6, Alg. 2 |
 //! | [`homography`] | ⁰H_w, chaining, decomposition, mounting, velocities | Eq. 3.14-3.24 |
 //! | [`euler`] | Euler angles with gimbal-lock handling | Eq. 3.25-3.33 |
+//! | [`pattern`] | ζ from a chessboard (homography) and Eq. 3.18 | Eq. 3.18 |
 //! | [`tracking`] | pyramidal Lucas-Kanade (fast configuration) | beyond |
 //! | [`pipeline`] | Algorithm 1, keyframes, fusion, configs | Alg. 1 |
 //!
@@ -127,6 +128,7 @@ mod freak_pairs;
 pub mod homography;
 pub mod illumination;
 pub mod matching;
+pub mod pattern;
 pub mod pipeline;
 pub mod quality;
 pub mod ransac;

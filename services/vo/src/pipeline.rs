@@ -726,6 +726,12 @@ impl VisualOdometry {
     }
 }
 
+// The service moves the estimator into its worker thread.
+const _: fn() = || {
+    fn send<T: Send>() {}
+    send::<VisualOdometry>();
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

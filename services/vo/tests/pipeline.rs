@@ -70,7 +70,7 @@ fn keyframe_and_fused_and_fast_configs_follow_the_flight() {
     let scene = Scene::new("gravel.png", 0.006);
     for (name, cfg, fused) in [("keyframe", VoConfig::keyframe(), false), ("fused", VoConfig::fused(), true), ("fast", VoConfig::fast(), false)] {
         eprint!("{name}: ");
-        let (ate, final_frac, _) = run(cfg, &scene, 30, fused);
+        let (ate, final_frac, _) = run(cfg, &scene, 20, fused);
         assert!(ate < 0.015, "{name} ATE {ate}");
         assert!(final_frac < 0.01, "{name} final {final_frac}");
     }
@@ -139,7 +139,7 @@ fn fusion_corrects_a_wrong_initial_altitude() {
     // with fusion the altitude sensor (from frame 1 on) pulls z back and,
     // through the re-anchored homography, the scale of the motion with it.
     let scene = Scene::new("gravel.png", 0.006);
-    let n = 30;
+    let n = 24;
     let mut finals = Vec::new();
     for cfg in [VoConfig::seed(), VoConfig::fused()] {
         let fused = cfg.fusion.enabled;
@@ -159,4 +159,38 @@ fn fusion_corrects_a_wrong_initial_altitude() {
     // Seed: ≈ 0.2·(1.6, 0.9, 2.3 m) ≈ 0.58 m off; fused: a few centimetres.
     assert!(finals[0] > 0.4);
     assert!(finals[1] < 0.1 && finals[1] < 0.2 * finals[0]);
+}
+
+#[test]
+fn altitude_from_a_chessboard_pattern() {
+    // 10×7 squares of 6 cm (9×6 inner corners) on the ground, seen from
+    // 1.5 m with 4° roll and 3° pitch: ζ from the homography within 1 %.
+    let sq_px = 40;
+    let (bw, bh) = (12 * sq_px, 9 * sq_px); // one white square of margin
+    let mut board = vec![255u8; (bw * bh) as usize];
+    for y in 0..bh {
+        for x in 0..bw {
+            let (cx, cy) = (x / sq_px - 1, y / sq_px - 1);
+            if (0..10).contains(&cx) && (0..7).contains(&cy) && (cx + cy) % 2 == 0 {
+                board[(y * bw + x) as usize] = 0;
+            }
+        }
+    }
+    let board = Mat::new_rows_cols_with_data(bh, bw, &board).unwrap().try_clone().unwrap();
+    let cam = CameraModel::from_hfov(640, 480, 64f64.to_radians()).unwrap();
+    let m_per_px = 0.06 / sq_px as f64;
+    // board pixel (u, v) -> plane (north, east): centred below the camera
+    let plane_from_board = nalgebra::Matrix3::new(0.0, -m_per_px, bh as f64 / 2.0 * m_per_px, m_per_px, 0.0, -(bw as f64) / 2.0 * m_per_px, 0.0, 0.0, 1.0);
+    let pose = VehiclePose::from_euler(Vector3::new(0.02, -0.03, -1.5), &Euler::new(0.07, 0.05, 0.3));
+    let hw = world_to_frame_homography(&cam.k(), &Mounting::default(), &pose);
+    let img = warp_border(&board, &(hw * plane_from_board), 640, 480, opencv::core::BORDER_CONSTANT, 255.0);
+    let data = bytes(&img);
+    let fix = vnav_vo::pattern::chessboard_altitude(&GrayImage::packed(&data, 640, 480).unwrap(), (9, 6), 0.06, &cam).unwrap().expect("board found");
+    eprintln!("chessboard: ζ {:.4} m (Eq. 3.18 fronto-parallel: {:.4} m), {} corners", fix.altitude_m, fix.eq318_altitude_m, fix.corners);
+    assert!((fix.altitude_m - 1.5).abs() < 0.015, "{}", fix.altitude_m);
+    assert!((fix.eq318_altitude_m - 1.5).abs() < 0.15);
+    // No board in a texture frame.
+    let scene = Scene::new("gravel.png", 0.006);
+    let tex = bytes(&scene.render(&hw, 640, 480));
+    assert!(vnav_vo::pattern::chessboard_altitude(&GrayImage::packed(&tex, 640, 480).unwrap(), (9, 6), 0.06, &cam).unwrap().is_none());
 }

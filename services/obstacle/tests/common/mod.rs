@@ -16,7 +16,7 @@ pub fn testdata(name: &str) -> String {
 }
 
 pub fn load_gray(name: &str) -> Mat {
-    let m = imgcodecs::imread(&testdata(name), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    let m = imgcodecs::imread(&*testdata(name), imgcodecs::IMREAD_GRAYSCALE).unwrap();
     assert!(!m.empty(), "missing {name}");
     m
 }
@@ -38,7 +38,10 @@ impl Scene {
         let mut big = Mat::default();
         imgproc::resize(&brick, &mut big, Size::new(W, W), 0.0, 0.0, imgproc::INTER_LINEAR).unwrap();
         let background = Mat::roi(&big, opencv::core::Rect::new(0, (W - H) / 2, W, H)).unwrap().try_clone().unwrap();
-        Self { background, photo: load_gray(photo) }
+        Self {
+            background,
+            photo: load_gray(photo),
+        }
     }
 
     /// The frame with the photo's centre at (cx, cy), `width_px` wide,
@@ -47,10 +50,28 @@ impl Scene {
         let k = width_px / self.photo.cols() as f64;
         let m = affine(k, angle_deg, (self.photo.cols() as f64 / 2.0, self.photo.rows() as f64 / 2.0), (cx, cy));
         let mut layer = Mat::default();
-        imgproc::warp_affine(&self.photo, &mut layer, &m, Size::new(W, H), imgproc::INTER_AREA, opencv::core::BORDER_CONSTANT, Scalar::all(0.0)).unwrap();
+        imgproc::warp_affine(
+            &self.photo,
+            &mut layer,
+            &m,
+            Size::new(W, H),
+            imgproc::INTER_AREA,
+            opencv::core::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )
+        .unwrap();
         let ones = Mat::new_rows_cols_with_default(self.photo.rows(), self.photo.cols(), opencv::core::CV_8UC1, Scalar::all(255.0)).unwrap();
         let mut mask = Mat::default();
-        imgproc::warp_affine(&ones, &mut mask, &m, Size::new(W, H), imgproc::INTER_NEAREST, opencv::core::BORDER_CONSTANT, Scalar::all(0.0)).unwrap();
+        imgproc::warp_affine(
+            &ones,
+            &mut mask,
+            &m,
+            Size::new(W, H),
+            imgproc::INTER_NEAREST,
+            opencv::core::BORDER_CONSTANT,
+            Scalar::all(0.0),
+        )
+        .unwrap();
         let mut out = self.background.try_clone().unwrap();
         layer.copy_to_masked(&mut out, &mask).unwrap();
         out
@@ -69,7 +90,16 @@ pub fn warp_whole(img: &Mat, k: f64, angle_deg: f64) -> Mat {
     let c = (W as f64 / 2.0, H as f64 / 2.0);
     let m = affine(k, angle_deg, c, c);
     let mut out = Mat::default();
-    imgproc::warp_affine(img, &mut out, &m, Size::new(W, H), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_affine(
+        img,
+        &mut out,
+        &m,
+        Size::new(W, H),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_REFLECT,
+        Scalar::all(0.0),
+    )
+    .unwrap();
     out
 }
 

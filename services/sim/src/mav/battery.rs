@@ -116,8 +116,8 @@ impl Battery {
         }
         self.last_ns = Some(now_ns);
         self.current_a = current;
-        self.voltage_v = (self.open_circuit_voltage() - current * self.cfg.internal_resistance_ohm)
-            .max(0.0);
+        self.voltage_v =
+            (self.open_circuit_voltage() - current * self.cfg.internal_resistance_ohm).max(0.0);
     }
 
     /// State of charge 0..1.

@@ -61,6 +61,6 @@ pub mod telemetry;
 #[cfg(test)]
 mod tests;
 
-pub use mavlink::dialects::common::MavMessage;
 pub use mavlink::MavHeader;
+pub use mavlink::dialects::common::MavMessage;
 pub use server::{MavServer, MavServerConfig, ServerStats};

@@ -21,7 +21,9 @@
 //! * yaw: YAW_IGNORE clear → heading ψ; else YAW_RATE_IGNORE clear → yaw rate; else the current
 //!   heading is kept.
 
-use crate::autopilot::{AttitudeSetpoint, OffboardSetpoint, PositionTarget, VerticalTarget, YawTarget};
+use crate::autopilot::{
+    AttitudeSetpoint, OffboardSetpoint, PositionTarget, VerticalTarget, YawTarget,
+};
 use mavlink::dialects::common::{
     AttitudeTargetTypemask as Atm, MavFrame, PositionTargetTypemask as Ptm,
     SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
@@ -37,7 +39,9 @@ pub enum SetpointError {
     RatesOnly,
     #[error("field `{0}` is not a finite number")]
     NotFinite(&'static str),
-    #[error("coordinate frame {0:?} is not supported (LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED, BODY_FRD)")]
+    #[error(
+        "coordinate frame {0:?} is not supported (LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED, BODY_OFFSET_NED, BODY_FRD)"
+    )]
     Frame(MavFrame),
     #[error("acceleration / force setpoints are not supported")]
     Acceleration,
@@ -88,6 +92,8 @@ pub fn attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Result<OffboardSetpoint,
 }
 
 /// `position` and `yaw` are the vehicle's now (for the offset and body frames).
+// BODY_NED / BODY_OFFSET_NED are deprecated in MAVLink but still what many tools send.
+#[allow(deprecated)]
 pub fn position_target(
     m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
     position: &Vector3<f64>,

@@ -306,6 +306,7 @@ pub struct RayTable {
 }
 
 impl RayTable {
+    #[allow(clippy::needless_range_loop)]
     pub fn new(cam: &PinholeCamera) -> Self {
         let (w, h) = (cam.intrinsics.width as usize, cam.intrinsics.height as usize);
         let mut xy = vec![f32::NAN; 2 * w * h];

@@ -344,7 +344,7 @@ fn world_file_loads_every_obstacle_kind_and_renders() {
     assert!(st.obstacles_in_view >= 5, "{st:?}");
     assert!(st.ray_cast_pixels > 0 && st.ray_cast_pixels < 80 * 60);
     // Looking the other way (south) nothing is in view.
-    let st = cam.render_body(&BodyPose::from_euler(Vector3::new(0.0, 0.0, -1.2), 0.0, 0.0, 3.14), &mut img, 240).unwrap();
+    let st = cam.render_body(&BodyPose::from_euler(Vector3::new(0.0, 0.0, -1.2), 0.0, 0.0, std::f64::consts::PI), &mut img, 240).unwrap();
     assert_eq!(st.obstacles_in_view, 0);
 
     let mut bad = world.clone();
@@ -421,25 +421,39 @@ fn render_timing() {
                 let mut out = vec![0u8; cam.frame_len(cam.min_stride())];
                 let stride = cam.min_stride();
                 let mut times = Vec::new();
+                let mut cpu = Vec::new();
                 for i in 0..60 {
                     let body = BodyPose::from_euler(Vector3::new(0.01 * i as f64, 0.0, -1.5), 0.02, -0.03, 0.01 * i as f64);
                     let pose = cam.camera_pose(&body);
                     let t0 = std::time::Instant::now();
+                    let c0 = thread_cpu_ns();
                     cam.render(&pose, &mut out, stride).unwrap();
+                    cpu.push((thread_cpu_ns() - c0) as f64 * 1e-6);
                     times.push(t0.elapsed().as_secs_f64() * 1e3);
                 }
                 times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                cpu.sort_by(|a, b| a.partial_cmp(b).unwrap());
                 println!(
-                    "{} {}x{} distortion={} noise={}: p50 {:.2} ms, p99 {:.2} ms",
+                    "{} {}x{} distortion={} noise={}: on-CPU mean {:.2} ms; wall p50 {:.2} ms, p99 {:.2} ms",
                     if front { "front" } else { "down " },
                     w,
                     h,
                     distorted,
                     !ideal,
+                    cpu.iter().sum::<f64>() / cpu.len() as f64,
                     times[30],
                     times[59]
                 );
             }
         }
     }
+}
+
+/// Time this thread has spent on a CPU (ns), from Linux's schedstat: the machine is shared,
+/// so wall time alone overstates the renderer's cost.
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
 }

@@ -41,9 +41,13 @@ pub fn resize(m: &Mat, s: f64) -> (Mat, nalgebra::Matrix3<f64>) {
 }
 
 pub fn warp(m: &Mat, h: &nalgebra::Matrix3<f64>, w: i32, hh: i32) -> Mat {
+    warp_border(m, h, w, hh, opencv::core::BORDER_REFLECT, 0.0)
+}
+
+pub fn warp_border(m: &Mat, h: &nalgebra::Matrix3<f64>, w: i32, hh: i32, border: i32, value: f64) -> Mat {
     let hm = Mat::from_slice_2d(&[[h[(0, 0)], h[(0, 1)], h[(0, 2)]], [h[(1, 0)], h[(1, 1)], h[(1, 2)]], [h[(2, 0)], h[(2, 1)], h[(2, 2)]]]).unwrap();
     let mut out = Mat::default();
-    imgproc::warp_perspective(m, &mut out, &hm, Size::new(w, hh), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, Scalar::all(0.0)).unwrap();
+    imgproc::warp_perspective(m, &mut out, &hm, Size::new(w, hh), imgproc::INTER_LINEAR, border, Scalar::all(value)).unwrap();
     out
 }
 

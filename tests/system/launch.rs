@@ -1,0 +1,66 @@
+//! `vnav launch`: starts, watches and restarts services by their policy.
+
+use std::time::Duration;
+
+use vnav_tests::{Proc, bin, cmd, unique_vehicle};
+
+#[test]
+fn launcher_restarts_a_killed_service_and_logs_it() {
+    let v = unique_vehicle("la");
+    let dir = std::env::temp_dir().join(format!("vnav-launch-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("deploy")).unwrap();
+    let deploy = dir.join("deploy/test.toml");
+    std::fs::write(
+        &deploy,
+        format!(
+            r#"
+            [deploy]
+            name = "restart-test"
+            vehicle = "{v}"
+            [[service]]
+            name = "poser"
+            command = "{}"
+            args = ["pub-pose", "0", "50"]
+            restart = "on-failure"
+            restart_delay_ms = 100
+            max_restarts = 3
+            [[service]]
+            name = "oneshot"
+            command = "/bin/true"
+            restart = "on-failure"
+            "#,
+            bin("vnav-testpeer").display()
+        ),
+    )
+    .unwrap();
+    let mut c = cmd("vnav", &v);
+    c.arg("launch").arg(&deploy).args(["--for", "20"]);
+    let mut launch = Proc::spawn(c, "launch");
+
+    let mut s = cmd("vnav-testpeer", &v);
+    s.args(["sub-pose", "0"]);
+    let sub = Proc::spawn(s, "sub");
+    sub.expect_ready();
+    assert!(sub.wait_for(Duration::from_secs(10), |l| l.starts_with("pose ")).is_some(), "launched service publishes nothing");
+
+    // Find the service's pid from the launcher's log and kill it with SIGKILL.
+    let pid = (0..100)
+        .find_map(|_| {
+            std::thread::sleep(Duration::from_millis(50));
+            launch.stderr().iter().find_map(|l| l.strip_prefix("launch: started poser (pid ").and_then(|r| r.trim_end_matches(')').parse::<i32>().ok()))
+        })
+        .expect("launcher did not log the service's pid");
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    // The restarted instance starts its numbering from 0 again.
+    let (_, took) = sub
+        .wait_for(Duration::from_secs(5), |l| l == "pose 0" || l == "pose 1")
+        .expect("service was not restarted");
+    assert!(took < Duration::from_secs(2), "restart took {took:?}");
+    assert!(launch.wait_stderr(Duration::from_secs(2), "poser exited (signal 9)"), "{:?}", launch.stderr());
+    assert!(launch.wait_stderr(Duration::from_secs(2), "restarted poser"), "{:?}", launch.stderr());
+    let log = launch.stderr().join("\n");
+    // A clean exit under on-failure is not restarted.
+    assert!(log.contains("oneshot exited (exit code 0)"), "{log}");
+    assert!(!log.contains("restarted oneshot"), "{log}");
+    launch.terminate();
+}

@@ -1,0 +1,161 @@
+//! The zenoh bridge: between two hosts (network namespaces joined by veth
+//! with netem loss and delay), and its handling of bad input from the link.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use vnav_schemas::{Health, Stamp, VoPose, topics};
+use vnav_tests::{NetPair, Proc, cmd, netns_cmd, unique_vehicle};
+use zenoh::Wait;
+
+fn write_config(name: &str, body: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("vnav-link-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join(name);
+    std::fs::write(&p, body).unwrap();
+    p
+}
+
+#[test]
+fn bridge_between_two_hosts_over_a_lossy_link() {
+    let pair = match NetPair::create("l") {
+        Ok(p) => p,
+        Err(why) => {
+            eprintln!("SKIPPED bridge_between_two_hosts_over_a_lossy_link: cannot make network namespaces here ({why})");
+            return;
+        }
+    };
+    let netem = pair.netem("delay 30ms 5ms loss 5%");
+    if let Err(why) = &netem {
+        eprintln!("note: tc netem unavailable ({why}); the link runs without impairment");
+    }
+    let v = unique_vehicle("nb");
+    let drone = write_config(
+        "drone.toml",
+        &format!(
+            "[link]\nmode = \"peer\"\nlisten = [\"tcp/{}:7447\"]\nimport = [\"mission/command\"]\n\
+             [[link.export]]\ntopic = \"vo/pose\"\n\
+             [[link.export]]\ntopic = \"camera/down/frame\"\ndownscale = 2\njpeg_quality = 80\n",
+            pair.addr_a
+        ),
+    );
+    let ground = write_config(
+        "ground.toml",
+        &format!("[link]\nmode = \"peer\"\nconnect = [\"tcp/{}:7447\"]\nimport = [\"vo/pose\", \"camera/down/frame\"]\n", pair.addr_a),
+    );
+    // Each namespace is its own host: its own iceoryx2 domain (VNAV_HOST).
+    let host = |ns: &str, bin: &str, h: &str| {
+        let mut c = netns_cmd(ns, bin, &v);
+        c.env("VNAV_HOST", h);
+        c
+    };
+    let mut c = host(&pair.a, "vnav-bridge", "drone");
+    c.args(["--config"]).arg(&drone);
+    let mut bridge_a = Proc::spawn(c, "bridge-drone");
+    let mut c = host(&pair.b, "vnav-bridge", "ground");
+    c.args(["--config"]).arg(&ground);
+    let mut bridge_b = Proc::spawn(c, "bridge-ground");
+
+    let mut c = host(&pair.b, "vnav-testpeer", "ground");
+    c.args(["sub-pose", "0"]);
+    let sub = Proc::spawn(c, "ground-sub");
+    sub.expect_ready();
+    // A ground-side subscriber of the same topic must not see the drone's
+    // publisher except through the bridge: start the publisher only now.
+    let mut c = host(&pair.a, "vnav-testpeer", "drone");
+    c.args(["pub-pose", "0", "30"]);
+    let _publ = Proc::spawn(c, "drone-pub");
+    let first = sub.wait_for(Duration::from_secs(20), |l| l.starts_with("pose "));
+    assert!(first.is_some(), "no pose crossed the link; drone: {:?} ground: {:?}", bridge_a.stderr(), bridge_b.stderr());
+    let start = Instant::now();
+    let mut n = 0;
+    while start.elapsed() < Duration::from_secs(3) {
+        if sub.line(Duration::from_millis(200)).is_some() {
+            n += 1;
+        }
+    }
+    assert!(n >= 60, "only {n} poses in 3 s at 30 Hz over the link");
+
+    // Frames: downscaled + JPEG on the link, raw again on the ground.
+    let mut c = host(&pair.b, "vnav", "ground");
+    c.args(["topic", "echo", "camera/down/frame", "-n", "3"]);
+    let echo = Proc::spawn(c, "ground-echo");
+    let mut c = host(&pair.a, "vnav-testpeer", "drone");
+    c.args(["pub-frames", "camera/down/frame", "0", "0", "15"]);
+    let _frames = Proc::spawn(c, "drone-frames");
+    let (line, _) = echo.wait_for(Duration::from_secs(20), |l| l.contains("FrameHeader")).expect("no frame crossed the link");
+    assert!(line.contains("width: 80") && line.contains("height: 60") && line.contains("Gray8"), "{line}");
+    assert!(bridge_a.is_running() && bridge_b.is_running());
+}
+
+#[test]
+fn bad_input_on_the_link_is_dropped_and_counted() {
+    let v = unique_vehicle("bad");
+    let port = 24000 + (std::process::id() % 1000) as u16;
+    let cfg = write_config(
+        &format!("bad{port}.toml"),
+        &format!("[link]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nimport = [\"vo/pose\"]\n"),
+    );
+    let mut c = cmd("vnav-bridge", &v);
+    c.args(["--config"]).arg(&cfg);
+    let mut bridge = Proc::spawn(c, "bridge");
+
+    let bus = vnav_bus::Bus::new(&format!("test-bad-{}", std::process::id()), &v).unwrap();
+    let poses = vnav_bus::Subscriber::new(&bus, &topics::VO_POSE, Default::default()).unwrap();
+    let health = vnav_bus::Subscriber::<Health>::new(&bus, &topics::health("bridge"), Default::default()).unwrap();
+
+    let link = vnav_link_client(port);
+    let key = format!("vnav/{v}/vo/pose");
+    let good = VoPose { stamp: Stamp { seq: 42, stamp_ns: 1 }, ..Default::default() };
+    let mut wrong_version = vnav_schemas::encode(&good, 0);
+    wrong_version[8] = 99;
+    let wrong_schema = vnav_schemas::encode(&Health::default(), 0);
+    // Wait until the bridge's subscriber is there: resend the good message until it arrives.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut got = None;
+    while Instant::now() < deadline && got.is_none() {
+        for bad in [b"garbage bytes, not a message".to_vec(), wrong_version.clone(), wrong_schema.clone()] {
+            link.put(&key, bad).wait().unwrap();
+        }
+        link.put(&key, vnav_schemas::encode(&good, 0)).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+        got = poses.recv().unwrap();
+    }
+    let got = got.expect("the valid message never came through");
+    assert_eq!(got.stamp.seq, 42);
+    // Only valid messages reach local subscribers.
+    while let Some(p) = poses.recv().unwrap() {
+        assert_eq!(p.stamp.seq, 42);
+    }
+    // The heartbeat counts the drops.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut dropped = 0;
+    while Instant::now() < deadline && dropped < 3 {
+        if let Some(h) = health.latest().unwrap() {
+            dropped = h.dropped_messages;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(dropped >= 3, "bridge counted {dropped} drops");
+    assert!(bridge.is_running(), "bridge crashed on bad input");
+    let lines: Vec<String> = bridge.stderr().iter().filter(|l| l.contains("dropped a message from the link")).cloned().collect();
+    assert!(!lines.is_empty(), "no log line for the dropped messages");
+    assert!(lines.len() <= 3, "one line per burst expected, got {}: {lines:?}", lines.len());
+    bridge.terminate();
+    let _ = Command::new("true").status();
+}
+
+fn vnav_link_client(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        match zenoh::open(c.clone()).wait() {
+            Ok(s) => return s,
+            Err(e) if Instant::now() > deadline => panic!("cannot reach the bridge: {e}"),
+            Err(_) => std::thread::sleep(Duration::from_millis(200)),
+        }
+    }
+}
