@@ -6,7 +6,7 @@ set -euo pipefail
 packages=(
   pkg-config clang libclang-dev lld   # bindgen for iceoryx2/opencv, fast linking
   libopencv-dev                       # OpenCV 4.6 (imgproc, features2d, calib3d, videoio, ...)
-  iproute2                            # ip netns / tc netem for the link tests
+  iproute2 iptables                   # ip netns, tc, packet loss for the link tests
   python3-venv                        # pymavlink for the autopilot tests
 )
 missing=()

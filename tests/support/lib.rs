@@ -174,6 +174,44 @@ fn sh(args: &[&str]) -> Result<(), String> {
     if o.status.success() { Ok(()) } else { Err(format!("{}: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim())) }
 }
 
+/// Copies `from` to `to`, releasing each chunk `delay_ms` (± `jitter_ms`,
+/// never out of order) after it was read: the latency of a radio link.
+pub fn delay_pump(mut from: std::net::TcpStream, mut to: std::net::TcpStream, delay_ms: u64, jitter_ms: u64) {
+    use std::io::{Read, Write};
+    let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>)>();
+    let writer = std::thread::spawn(move || {
+        for (due, chunk) in rx {
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+            if to.write_all(&chunk).is_err() {
+                break;
+            }
+        }
+        let _ = to.shutdown(std::net::Shutdown::Write);
+    });
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut last_due = Instant::now();
+    let mut state = 0x9e37_79b9u64 ^ delay_ms;
+    loop {
+        let n = match from.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => n,
+        };
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let j = if jitter_ms > 0 { (state % (2 * jitter_ms + 1)) as i64 - jitter_ms as i64 } else { 0 };
+        let due = Instant::now() + Duration::from_millis((delay_ms as i64 + j).max(0) as u64);
+        last_due = last_due.max(due);
+        if tx.send((last_due, buf[..n].to_vec())).is_err() {
+            break;
+        }
+    }
+    drop(tx);
+    let _ = writer.join();
+}
+
 /// Two network namespaces joined by a veth pair, 10.x addresses private to
 /// them, removed on drop.
 pub struct NetPair {
@@ -203,17 +241,48 @@ impl NetPair {
         Ok(pair)
     }
 
-    /// Wi-Fi-like impairment on both ends with tc netem.
-    pub fn netem(&self, args: &str) -> Result<(), String> {
-        for ns in [&self.a, &self.b] {
-            let dev = Command::new("ip").args(["-n", ns, "-o", "link", "show", "type", "veth"]).output().map_err(|e| e.to_string())?;
-            let dev = String::from_utf8_lossy(&dev.stdout).split(':').nth(1).map(|s| s.trim().split('@').next().unwrap_or("").to_string()).unwrap_or_default();
-            let mut cmd = vec!["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev, "root", "netem"];
-            cmd.extend(args.split_whitespace());
-            sh(&cmd)?;
-        }
-        Ok(())
+    fn veth(&self, ns: &str) -> Result<String, String> {
+        let o = Command::new("ip").args(["-n", ns, "-o", "link", "show", "type", "veth"]).output().map_err(|e| e.to_string())?;
+        Ok(String::from_utf8_lossy(&o.stdout).split(':').nth(1).map(|s| s.trim().split('@').next().unwrap_or("").to_string()).unwrap_or_default())
     }
+
+    /// A Wi-Fi-like link: `loss_pct` packet loss, `delay_ms` ± `jitter_ms`
+    /// latency and `rate_mbit` bandwidth on both ends. With tc netem when
+    /// the kernel has it; else packet loss with iptables' statistic match,
+    /// the rate with tc tbf, and the latency with a userspace delay proxy on
+    /// the connecting side (`Link::connect_to` says where to connect).
+    /// Returns what was applied, in words.
+    pub fn impair(&self, loss_pct: f64, delay_ms: u64, jitter_ms: u64, rate_mbit: u64) -> Result<Impairment, String> {
+        let netem = [&self.a, &self.b].iter().try_for_each(|ns| {
+            let dev = self.veth(ns)?;
+            sh(&[
+                "ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev, "root", "netem", "delay", &format!("{delay_ms}ms"),
+                &format!("{jitter_ms}ms"), "loss", &format!("{loss_pct}%"), "rate", &format!("{rate_mbit}mbit"),
+            ])
+        });
+        if netem.is_ok() {
+            return Ok(Impairment { proxy_delay: None, description: format!("tc netem: {loss_pct}% loss, {delay_ms}±{jitter_ms} ms, {rate_mbit} Mbit/s") });
+        }
+        for ns in [&self.a, &self.b] {
+            let dev = self.veth(ns)?;
+            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev, "root", "tbf", "rate", &format!("{rate_mbit}mbit"), "burst", "32kbit", "latency", "400ms"])?;
+            sh(&["ip", "netns", "exec", ns, "iptables", "-A", "INPUT", "-i", &dev, "-m", "statistic", "--mode", "random", "--probability", &format!("{}", loss_pct / 100.0), "-j", "DROP"])?;
+        }
+        Ok(Impairment {
+            proxy_delay: Some((delay_ms, jitter_ms)),
+            description: format!(
+                "no tc netem in this kernel ({}); {loss_pct}% loss by iptables statistic, {rate_mbit} Mbit/s by tc tbf, {delay_ms}±{jitter_ms} ms by a delay proxy",
+                netem.unwrap_err()
+            ),
+        })
+    }
+}
+
+/// What [`NetPair::impair`] applied.
+pub struct Impairment {
+    /// When set, connections must go through a delay proxy (ms, jitter ms).
+    pub proxy_delay: Option<(u64, u64)>,
+    pub description: String,
 }
 
 impl Drop for NetPair {

@@ -5,6 +5,9 @@
 //! - `pub-pose COUNT HZ [linger]`: `vo/pose` with increasing seq (then stays alive with `linger`);
 //! - `sub-pose COUNT`: prints `pose <seq>` per message received.
 //!
+//! - `delay-proxy LISTEN UPSTREAM DELAY_MS JITTER_MS`: a TCP proxy that holds every
+//!   chunk for the delay (a Wi-Fi link's latency where tc netem is missing).
+//!
 //! COUNT 0 means forever. Vehicle from VNAV_VEHICLE.
 
 use std::io::Write;
@@ -102,6 +105,21 @@ fn main() -> Result<()> {
                     n += 1;
                 }
                 sub.raw().wait(Duration::from_millis(100))?;
+            }
+        }
+        Some("delay-proxy") => {
+            let (listen, upstream) = (args[1].clone(), args[2].clone());
+            let (delay, jitter) = (num(3)?, num(4)?);
+            let l = std::net::TcpListener::bind(&listen).with_context(|| format!("binding {listen}"))?;
+            writeln!(out, "ready")?;
+            out.flush()?;
+            for down in l.incoming() {
+                let down = down?;
+                // Upstream not there yet: refuse this one; the client retries.
+                let Ok(up) = std::net::TcpStream::connect(&upstream) else { continue };
+                for (from, to) in [(down.try_clone()?, up.try_clone()?), (up, down)] {
+                    std::thread::spawn(move || vnav_tests::delay_pump(from, to, delay, jitter));
+                }
             }
         }
         other => bail!("unknown mode {other:?}"),

@@ -25,11 +25,23 @@ fn bridge_between_two_hosts_over_a_lossy_link() {
             return;
         }
     };
-    let netem = pair.netem("delay 30ms 5ms loss 5%");
-    if let Err(why) = &netem {
-        eprintln!("note: tc netem unavailable ({why}); the link runs without impairment");
-    }
+    // A Wi-Fi link: 5 % loss, 30 ± 5 ms, 10 Mbit/s.
+    let imp = pair.impair(5.0, 30, 5, 10).expect("impairing the link");
+    eprintln!("link: {}", imp.description);
     let v = unique_vehicle("nb");
+    // Without netem the ground side connects through a delay proxy in its own namespace.
+    let mut _proxy = None;
+    let ground_connect = match imp.proxy_delay {
+        None => format!("{}:7447", pair.addr_a),
+        Some((d, j)) => {
+            let mut c = netns_cmd(&pair.b, "vnav-testpeer", &v);
+            c.args(["delay-proxy", "127.0.0.1:17447", &format!("{}:7447", pair.addr_a), &d.to_string(), &j.to_string()]);
+            let p = Proc::spawn(c, "delay-proxy");
+            p.expect_ready();
+            _proxy = Some(p);
+            "127.0.0.1:17447".to_string()
+        }
+    };
     let drone = write_config(
         "drone.toml",
         &format!(
@@ -41,7 +53,7 @@ fn bridge_between_two_hosts_over_a_lossy_link() {
     );
     let ground = write_config(
         "ground.toml",
-        &format!("[link]\nmode = \"peer\"\nconnect = [\"tcp/{}:7447\"]\nimport = [\"vo/pose\", \"camera/down/frame\"]\n", pair.addr_a),
+        &format!("[link]\nmode = \"peer\"\nconnect = [\"tcp/{ground_connect}\"]\nimport = [\"vo/pose\", \"camera/down/frame\"]\n"),
     );
     // Each namespace is its own host: its own iceoryx2 domain (VNAV_HOST).
     let host = |ns: &str, bin: &str, h: &str| {

@@ -48,6 +48,7 @@ pub mod fuzzy;
 pub mod pid;
 pub mod tables;
 pub mod waypoint;
+pub mod yaw;
 
 use serde::{Deserialize, Serialize};
 
@@ -55,6 +56,7 @@ pub use avoidance::{AvoidanceConfig, FreeZones, HullBounds, Lateral, ObstacleSta
 pub use fuzzy::{FuzzyError, Label, Mamdani, Membership, Rule, Variable};
 pub use pid::{CascadeConfig, CascadedPid, Pid, PidGains};
 pub use tables::{FuzzyConfig, FuzzySystems};
+pub use yaw::YawIntegrator;
 pub use waypoint::{Direction, NavDirections, PoseError, Tolerance, Waypoint, WaypointFollower};
 
 use avoidance::{AvoidStep, Avoidance};

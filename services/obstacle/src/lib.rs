@@ -87,12 +87,14 @@
 //!
 //! OpenCV's thread count is process-wide, so the library does not set it.
 
+pub mod calibration;
 pub mod detector;
 pub mod expansion;
 pub mod features;
 pub mod roi;
 pub mod surface;
 
+pub use calibration::intrinsics_from_yaml;
 pub use detector::{Detection, ObstacleConfig, ObstacleDetector, Rule};
 pub use expansion::{FreeZones, KeypointMatch, OuterPoints, Point2, Rect, SizedPoint, Thresholds};
 pub use features::{FeatureParams, FrameFeatures, MatchParams};

@@ -7,6 +7,8 @@
 //! * [`sensors`]: IMU, ultrasonic altimeter, barometer; [`wind`]: steady wind and gusts.
 //! * [`sim`]: [`Sim`] ties them together on a simulated ns clock.
 //! * [`render`]: the cameras.
+//! * [`scenario`]: scenario files (world, vehicle, cameras, clock, mission) for the `vnav-sim`
+//!   binary; its module docs give the format, the binary's (`src/main.rs`) the clocks.
 //!
 //! Conventions (SPEC): world NED, body FRD, radians, Euler Z-Y-X (φ, θ, ψ), time in ns.
 //! The seed's body frame is z-up; `quad`'s docs list every sign that changes.
@@ -23,6 +25,7 @@ pub mod autopilot;
 pub mod mav;
 pub mod quad;
 pub mod render;
+pub mod scenario;
 pub mod sensors;
 pub mod sim;
 pub mod vehicle;

@@ -110,6 +110,30 @@ impl CameraModel {
     }
 }
 
+impl CameraModel {
+    /// The same camera for an image resized to `width`×`height` (each axis
+    /// scaled on its own, pixel centres kept): a link that downscales frames
+    /// changes K, not the lens.
+    pub fn resized(&self, width: u32, height: u32) -> Result<Self, VoError> {
+        if width == 0 || height == 0 {
+            return Err(VoError::InvalidInput("resized to an empty image".into()));
+        }
+        let sx = width as f64 / self.width as f64;
+        let sy = height as f64 / self.height as f64;
+        let cam = Self {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            distortion: self.distortion.clone(),
+        };
+        cam.validate()?;
+        Ok(cam)
+    }
+}
+
 /// Precomputed undistortion maps for one camera.
 pub struct Undistorter {
     map1: Mat,

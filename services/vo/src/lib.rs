@@ -20,6 +20,9 @@
 //! | [`pattern`] | ζ from a chessboard (homography) and Eq. 3.18 | Eq. 3.18 |
 //! | [`tracking`] | pyramidal Lucas-Kanade (fast configuration) | beyond |
 //! | [`pipeline`] | Algorithm 1, keyframes, fusion, configs | Alg. 1 |
+//! | [`euroc`] | EuRoC-layout CSV parsing (cam0, imu0, ground truth) | tools |
+//! | [`metrics`] | trajectory figures: ATE, drift, final error | benchmark |
+//! | [`service`] | the `vnav-vo` service: config, frame-size adaptation, state | service |
 //!
 //! ## Frames and the world-to-frame homography
 //!
@@ -122,19 +125,22 @@
 pub mod camera;
 pub mod dlt;
 pub mod euler;
+pub mod euroc;
 pub mod features;
 pub mod freak;
 mod freak_pairs;
 pub mod homography;
 pub mod illumination;
 pub mod matching;
+pub mod metrics;
 pub mod pattern;
 pub mod pipeline;
 pub mod quality;
 pub mod ransac;
+pub mod service;
 pub mod tracking;
 
-pub use pipeline::{AuxMeasurements, DegradeReason, Quality, VisualOdometry, VoConfig, VoEstimate, VoStatus};
+pub use pipeline::{AuxMeasurements, DegradeReason, Mode, Quality, VisualOdometry, VoConfig, VoEstimate, VoStatus};
 pub use camera::CameraModel;
 pub use euler::Euler;
 

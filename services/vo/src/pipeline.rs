@@ -197,6 +197,71 @@ impl VoConfig {
     }
 }
 
+/// The named configurations (`mode` in `deploy/config/vo.toml`, `--config`
+/// of `vnav eval vo`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// The seed's plain pipeline ([`VoConfig::seed`]).
+    Seed,
+    /// Seed + keyframe matching ([`VoConfig::keyframe`]).
+    Keyframe,
+    /// Keyframes + IMU/altitude fusion ([`VoConfig::fused`]).
+    #[default]
+    Fused,
+    /// Keyframes + Lucas-Kanade tracking ([`VoConfig::fast`]).
+    Fast,
+    /// Fast with SIFT keyframes at half size ([`VoConfig::fast_sift`]).
+    FastSift,
+}
+
+impl Mode {
+    pub const ALL: [Mode; 5] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast, Mode::FastSift];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Seed => "seed",
+            Mode::Keyframe => "keyframe",
+            Mode::Fused => "fused",
+            Mode::Fast => "fast",
+            Mode::FastSift => "fast_sift",
+        }
+    }
+
+    /// The preset configuration of this mode.
+    pub fn config(self) -> VoConfig {
+        match self {
+            Mode::Seed => VoConfig::seed(),
+            Mode::Keyframe => VoConfig::keyframe(),
+            Mode::Fused => VoConfig::fused(),
+            Mode::Fast => VoConfig::fast(),
+            Mode::FastSift => VoConfig::fast_sift(),
+        }
+    }
+
+    /// Whether the mode uses the IMU attitude / altitude of `vehicle/state`
+    /// beyond the initial ζ.
+    pub fn fuses(self) -> bool {
+        self.config().fusion.enabled
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = VoError;
+    fn from_str(s: &str) -> Result<Self, VoError> {
+        Mode::ALL
+            .into_iter()
+            .find(|m| m.name() == s.trim().to_ascii_lowercase().replace('-', "_"))
+            .ok_or_else(|| VoError::InvalidInput(format!("unknown VO mode `{s}` (seed | keyframe | fused | fast | fast_sift)")))
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Optional measurements that come with a frame (from `vehicle/state`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct AuxMeasurements {

@@ -151,6 +151,25 @@ impl Obstacle {
         Obstacle { parts, aabb_min: lo, aabb_max: hi }
     }
 
+    /// The obstacle moved by `d` (NED, m): a moving obstacle at some time.
+    pub fn translated(&self, d: Vector3<f64>) -> Self {
+        let mut o = self.clone();
+        for p in &mut o.parts {
+            match &mut p.shape {
+                Shape::Quad { centre, .. } | Shape::Disk { centre, .. } | Shape::Ellipsoid { centre, .. } => *centre += d,
+                Shape::Cylinder { centre_ne, z_top, z_bottom, .. } => {
+                    centre_ne[0] += d.x;
+                    centre_ne[1] += d.y;
+                    *z_top += d.z;
+                    *z_bottom += d.z;
+                }
+            }
+        }
+        o.aabb_min += d;
+        o.aabb_max += d;
+        o
+    }
+
     /// Thin two-sided vertical panel standing on `base` (its bottom edge's centre); the
     /// picture faces local south (see [`super::world`]).
     pub fn panel(base: Vector3<f64>, yaw: f64, width: f64, height: f64, surface: Surface) -> Self {

@@ -245,6 +245,10 @@ impl CameraRenderer {
     pub fn scene(&self) -> &Arc<Scene> {
         &self.scene
     }
+    /// Replaces the scene (moving obstacles: [`Scene::at_time`]).
+    pub fn set_scene(&mut self, scene: Arc<Scene>) {
+        self.scene = scene;
+    }
     /// Scripted exposure change (e.g. lights dimmed): multiplies the configured gain.
     pub fn set_scripted_gain(&mut self, gain: f32) {
         self.photometric.scripted_gain = gain.max(0.0);
@@ -568,6 +572,10 @@ macro_rules! camera_kind {
             }
             pub fn set_scripted_gain(&mut self, gain: f32) {
                 self.0.set_scripted_gain(gain)
+            }
+            /// Replaces the scene (moving obstacles).
+            pub fn set_scene(&mut self, scene: Arc<Scene>) {
+                self.0.set_scene(scene)
             }
         }
     };

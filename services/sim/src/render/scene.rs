@@ -112,12 +112,31 @@ pub struct Scene {
     pub lighting: Lighting,
     pub background: Background,
     pub obstacles: Vec<Obstacle>,
+    /// Constant velocity of each obstacle (NED, m/s; same index), `None` = static.
+    pub velocities: Vec<Option<Vector3<f64>>>,
 }
 
 impl Scene {
     /// Ground only, outdoor light and sky.
     pub fn new(ground: GroundLayer) -> Self {
-        Scene { ground, lighting: Lighting::outdoor(), background: Background::outdoor(), obstacles: Vec::new() }
+        Scene { ground, lighting: Lighting::outdoor(), background: Background::outdoor(), obstacles: Vec::new(), velocities: Vec::new() }
+    }
+
+    /// True when some obstacle moves.
+    pub fn is_dynamic(&self) -> bool {
+        self.velocities.iter().any(|v| v.is_some_and(|v| v != Vector3::zeros()))
+    }
+
+    /// The scene at simulated time `t_s`: every moving obstacle displaced by velocity · t
+    /// from where the world file put it (static obstacles are shared, textures too).
+    pub fn at_time(&self, t_s: f64) -> Scene {
+        let mut s = self.clone();
+        for (o, v) in s.obstacles.iter_mut().zip(&self.velocities) {
+            if let Some(v) = v {
+                *o = o.translated(v * t_s);
+            }
+        }
+        s
     }
 
     /// Builds the scene of a world file; textures are read from `asset_dir` (each file
@@ -206,6 +225,7 @@ impl Scene {
             };
             obstacles.push(obstacle);
         }
-        Ok(Scene { ground, lighting, background, obstacles })
+        let velocities = world.obstacles.iter().map(|o| o.velocity.map(Vector3::from)).collect();
+        Ok(Scene { ground, lighting, background, obstacles, velocities })
     }
 }

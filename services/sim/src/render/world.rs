@@ -9,6 +9,8 @@
 //!   east-west and its picture faces south, i.e. it is seen upright and unmirrored by a
 //!   drone flying north towards it; yaw 90° makes it face west (seen by a drone flying
 //!   east).
+//! - `velocity` (optional, NED m/s) moves the obstacle at constant velocity from simulated
+//!   time 0 ([`super::Scene::at_time`]).
 //! - Surfaces: `texture` (file name in the asset folder) or `colour` (RGB, 0-255).
 //!   A texture with `m_per_px` is tiled at that scale; without it it is stretched to fit
 //!   the face (a photograph on a panel).
@@ -100,6 +102,10 @@ pub struct ObstacleSpec {
     /// Colour multiplier applied to the texture (e.g. green for a gray foliage texture).
     #[serde(default)]
     pub tint: Option<[f32; 3]>,
+    /// Constant velocity (NED, m/s) from simulated time 0: an obstacle approaching a
+    /// hovering drone. `position` is where it stands at t = 0.
+    #[serde(default)]
+    pub velocity: Option<[f64; 3]>,
 }
 
 /// Obstacle shapes (the `kind` key).

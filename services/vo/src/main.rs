@@ -1,0 +1,112 @@
+//! `vnav-vo`: the visual odometry service. Subscribes `camera/down/frame`
+//! (latest frame, pixels read in place) and `vehicle/state` (altitude for ζ,
+//! IMU attitude for fusion), publishes `vo/pose` for every processed frame.
+//! Config: `deploy/config/vo.toml` (see `vnav_vo::service`).
+
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use opencv::core::Mat;
+use opencv::prelude::*;
+use vnav_bus::{Event, Flow, Node};
+use vnav_schemas::messages::{Euler as MsgEuler, Stamp, VoPose, VoQuality, VoStatus as MsgStatus};
+use vnav_schemas::{PixelFormat, topics};
+use vnav_vo::service::{ServiceConfig, StateSample, VoService};
+use vnav_vo::{CameraModel, GrayImage, VoStatus};
+
+fn main() -> Result<()> {
+    let mut node = Node::init("vo")?;
+    let cfg: ServiceConfig = node.config()?;
+    let Some(calib_path) = &cfg.calibration else { bail!("no `calibration` (OpenCV YAML path) in the vo config") };
+    let text = std::fs::read_to_string(calib_path).with_context(|| format!("cannot read the calibration {}", calib_path.display()))?;
+    let camera = CameraModel::from_opencv_yaml(&text).with_context(|| format!("calibration {}", calib_path.display()))?;
+    if let Some(n) = cfg.opencv_threads {
+        opencv::core::set_num_threads(n)?;
+    }
+    let vo_cfg = cfg.vo_config()?;
+    tracing::info!("mode {}, calibration {} ({}×{}, fx {:.1})", cfg.mode, calib_path.display(), camera.width, camera.height, camera.fx);
+    let mut service = VoService::new(vo_cfg, camera, cfg.altitude)?;
+
+    let frames = node.subscribe_frames(&topics::CAMERA_DOWN)?;
+    let state = node.subscribe(&topics::VEHICLE_STATE)?;
+    let poses = node.publisher(&topics::VO_POSE)?;
+    let mut seq = 0u64;
+    let mut gray = Mat::default();
+    node.run(&[&frames, &state], None, |event, _status| {
+        match event {
+            Event::Input(0) => {
+                let Some(f) = frames.latest()? else { return Ok(Flow::Continue) };
+                let h = *f.header();
+                let t0 = Instant::now();
+                let (w, hh, stride) = (h.width as usize, h.height as usize, h.stride as usize);
+                let (est, note) = match h.format {
+                    PixelFormat::Gray8 => service.on_frame(&GrayImage::new(f.pixels(), w, hh, stride)?, h.stamp_ns)?,
+                    other => {
+                        to_gray(other, f.pixels(), w, hh, stride, &mut gray)?;
+                        let data = gray.data_bytes()?;
+                        service.on_frame(&GrayImage::packed(data, gray.cols() as usize, gray.rows() as usize)?, h.stamp_ns)?
+                    }
+                };
+                if let Some(n) = note {
+                    tracing::info!("{n}");
+                }
+                seq += 1;
+                let msg = VoPose {
+                    stamp: Stamp { seq, stamp_ns: h.stamp_ns },
+                    frame_seq: h.seq,
+                    position: est.position_ned,
+                    attitude: MsgEuler { roll: est.attitude.roll, pitch: est.attitude.pitch, yaw: est.attitude.yaw },
+                    velocity: est.velocity_body,
+                    quality: VoQuality { matches: est.quality.matches, inliers: est.quality.inliers, reprojection_error_px: est.quality.reprojection_error_px },
+                    status: match est.status {
+                        VoStatus::Ok => MsgStatus::Ok,
+                        VoStatus::Degraded => MsgStatus::Degraded,
+                        VoStatus::Lost => MsgStatus::Lost,
+                    },
+                    processing_ms: t0.elapsed().as_secs_f64() * 1e3,
+                };
+                poses.publish(&msg)?;
+            }
+            Event::Input(1) => {
+                while let Some(s) = state.recv()? {
+                    let a = s.attitude;
+                    service.on_state(&StateSample {
+                        attitude: vnav_vo::Euler::new(a.roll, a.pitch, a.yaw),
+                        altitude_sonar_m: s.altitude_sonar_m,
+                        altitude_baro_m: s.altitude_baro_m,
+                    });
+                }
+            }
+            _ => {}
+        }
+        Ok(Flow::Continue)
+    })
+}
+
+/// Colour or JPEG frames to 8-bit gray (the VO works on luma).
+fn to_gray(format: PixelFormat, px: &[u8], w: usize, h: usize, stride: usize, out: &mut Mat) -> Result<()> {
+    use opencv::{imgcodecs, imgproc};
+    match format {
+        PixelFormat::Jpeg => {
+            let buf = opencv::core::Vector::<u8>::from_slice(px);
+            *out = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)?;
+            if out.empty() {
+                bail!("JPEG frame does not decode");
+            }
+        }
+        PixelFormat::Bgr8 | PixelFormat::Rgb8 => {
+            if px.len() < stride * (h.saturating_sub(1)) + 3 * w || stride < 3 * w {
+                bail!("colour frame {w}×{h} stride {stride}: {} bytes", px.len());
+            }
+            let mut packed = Vec::with_capacity(3 * w * h);
+            for r in 0..h {
+                packed.extend_from_slice(&px[r * stride..r * stride + 3 * w]);
+            }
+            let m = Mat::new_rows_cols_with_data(h as i32, (3 * w) as i32, &packed)?.reshape(3, h as i32)?.try_clone()?;
+            let code = if format == PixelFormat::Bgr8 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_RGB2GRAY };
+            imgproc::cvt_color_def(&m, out, code)?;
+        }
+        PixelFormat::Gray8 => unreachable!("gray frames are used in place"),
+    }
+    Ok(())
+}

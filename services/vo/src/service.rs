@@ -1,0 +1,212 @@
+//! What the `vnav-vo` service does between the bus and [`VisualOdometry`]
+//! (no bus here, so it is testable): its config file, the frame-size
+//! adaptation of the calibration, and the latest measurements of
+//! `vehicle/state` that go with each frame.
+//!
+//! Config (`deploy/config/vo.toml`):
+//!
+//! ```toml
+//! calibration = "deploy/config/down_camera.yaml"  # OpenCV YAML, required
+//! mode = "fused"          # seed | keyframe | fused | fast | fast_sift
+//! opencv_threads = 1      # 0 = OpenCV's default
+//! altitude = "auto"       # sonar | baro | auto (sonar when in range, else baro)
+//! [vo]                    # overrides of the mode's preset (any VoConfig field)
+//! matching = { ratio = 0.8 }
+//! ```
+//!
+//! Decisions: `[vo]` is merged over the mode's preset field by field, so a
+//! file that only sets `mode = "fast"` gets the whole fast preset. When a
+//! frame's size differs from the calibration's (a link that downscales),
+//! the intrinsics are scaled per axis ([`CameraModel::resized`]) and the
+//! estimator is rebuilt for the new size (logged once per size); a size
+//! change in flight therefore restarts the estimate at the held position's
+//! altitude — frames of a fixed link do not change size.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::euler::Euler;
+use crate::pipeline::{AuxMeasurements, Mode, VisualOdometry, VoConfig, VoEstimate};
+use crate::{CameraModel, GrayImage, VoError};
+
+/// Which altitude sensor gives ζ (and the fused altitude).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AltitudeSource {
+    Sonar,
+    Baro,
+    /// Sonar when it has a range, else the barometer.
+    #[default]
+    Auto,
+}
+
+/// The service's TOML config.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// OpenCV calibration YAML of the downward camera (path relative to the
+    /// working directory, the repository root under `vnav launch`).
+    pub calibration: Option<PathBuf>,
+    pub mode: Mode,
+    /// OpenCV's worker threads: 1 keeps a frame on one core (the figures of
+    /// the benchmark are per core) and leaves the other cores to the other
+    /// services.
+    pub opencv_threads: Option<i32>,
+    pub altitude: AltitudeSource,
+    /// Overrides of the mode's preset.
+    pub vo: toml::Table,
+}
+
+impl ServiceConfig {
+    /// The mode's preset with `[vo]` merged over it.
+    pub fn vo_config(&self) -> Result<VoConfig, VoError> {
+        merge_config(self.mode.config(), &self.vo)
+    }
+}
+
+fn merge(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(bv) => merge(bv, v),
+                    None => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+/// `preset` with the fields of `overrides` replaced (recursively).
+pub fn merge_config(preset: VoConfig, overrides: &toml::Table) -> Result<VoConfig, VoError> {
+    if overrides.is_empty() {
+        return Ok(preset);
+    }
+    let mut v = toml::Value::try_from(&preset).map_err(|e| VoError::InvalidInput(format!("config: {e}")))?;
+    merge(&mut v, &toml::Value::Table(overrides.clone()));
+    v.try_into().map_err(|e| VoError::InvalidInput(format!("[vo]: {e}")))
+}
+
+/// The service's state between frames.
+pub struct VoService {
+    config: VoConfig,
+    calibration: CameraModel,
+    altitude_source: AltitudeSource,
+    vo: Option<VisualOdometry>,
+    aux: AuxMeasurements,
+    fuse: bool,
+    logged_sizes: Vec<(usize, usize)>,
+}
+
+/// What `vehicle/state` tells the VO.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StateSample {
+    pub attitude: Euler,
+    pub altitude_sonar_m: Option<f64>,
+    pub altitude_baro_m: Option<f64>,
+}
+
+impl VoService {
+    pub fn new(config: VoConfig, calibration: CameraModel, altitude_source: AltitudeSource) -> Result<Self, VoError> {
+        calibration.validate()?;
+        let fuse = config.fusion.enabled;
+        // Fail now, not at the first frame, on a config the estimator refuses.
+        let vo = VisualOdometry::new(config.clone(), calibration.clone())?;
+        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, logged_sizes: Vec::new() })
+    }
+
+    /// Latest `vehicle/state`: the altitude always (ζ of the first frame,
+    /// re-initialisation, fusion), the IMU attitude when fusing.
+    pub fn on_state(&mut self, s: &StateSample) {
+        let valid = |a: Option<f64>| a.filter(|a| a.is_finite() && *a > 0.0);
+        self.aux.altitude_m = match self.altitude_source {
+            AltitudeSource::Sonar => valid(s.altitude_sonar_m),
+            AltitudeSource::Baro => valid(s.altitude_baro_m),
+            AltitudeSource::Auto => valid(s.altitude_sonar_m).or(valid(s.altitude_baro_m)),
+        };
+        let a = s.attitude;
+        self.aux.attitude = if self.fuse && a.roll.is_finite() && a.pitch.is_finite() && a.yaw.is_finite() { Some(a) } else { None };
+    }
+
+    pub fn aux(&self) -> &AuxMeasurements {
+        &self.aux
+    }
+
+    /// One frame. Returns the estimate and, the first time a frame of a new
+    /// size arrives, a message to log.
+    pub fn on_frame(&mut self, frame: &GrayImage<'_>, stamp_ns: u64) -> Result<(VoEstimate, Option<String>), VoError> {
+        let mut note = None;
+        let size = (frame.width, frame.height);
+        let cur = self.vo.as_ref().map(|v| (v.camera().width as usize, v.camera().height as usize));
+        if cur != Some(size) {
+            let cam = self.calibration.resized(frame.width as u32, frame.height as u32)?;
+            let mut vo = VisualOdometry::new(self.config.clone(), cam.clone())?;
+            if let Some(p) = self.vo.as_ref().and_then(|v| v.pose()) {
+                // Keep going from the held altitude when no sensor gives one.
+                let _ = vo.set_initial_altitude(p.altitude());
+            }
+            if !self.logged_sizes.contains(&size) {
+                self.logged_sizes.push(size);
+                note = Some(format!(
+                    "frames are {}×{}, calibration {}×{}: intrinsics scaled to fx {:.2} fy {:.2} cx {:.2} cy {:.2}",
+                    size.0, size.1, self.calibration.width, self.calibration.height, cam.fx, cam.fy, cam.cx, cam.cy
+                ));
+            }
+            self.vo = Some(vo);
+        }
+        let est = self.vo.as_mut().unwrap().process(frame, stamp_ns, &self.aux)?;
+        Ok((est, note))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_merges_overrides_over_the_mode_preset() {
+        let c: ServiceConfig = toml::from_str("calibration = \"c.yaml\"\nmode = \"fast\"\n[vo]\ninitial_altitude_m = 1.5\nmatching = { ratio = 0.7 }\n").unwrap();
+        let v = c.vo_config().unwrap();
+        let mut want = VoConfig::fast();
+        want.initial_altitude_m = Some(1.5);
+        want.matching.ratio = 0.7;
+        assert_eq!(v, want);
+        let bad: ServiceConfig = toml::from_str("mode = \"seed\"\n[vo]\nmatching = { ratio = \"high\" }\n").unwrap();
+        assert!(bad.vo_config().is_err());
+        assert!(toml::from_str::<ServiceConfig>("mode = \"warp\"\n").is_err());
+        assert!(toml::from_str::<ServiceConfig>("modes = \"seed\"\n").is_err(), "unknown keys are refused");
+    }
+
+    #[test]
+    fn altitude_source_and_fusion_pick_the_measurements() {
+        let cam = CameraModel::from_hfov(64, 48, 1.0).unwrap();
+        let mut s = VoService::new(VoConfig::fused(), cam.clone(), AltitudeSource::Auto).unwrap();
+        let att = Euler::new(0.1, -0.2, 0.3);
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(2.5) });
+        assert_eq!(s.aux().altitude_m, Some(2.5));
+        assert_eq!(s.aux().attitude, Some(att));
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(1.2), altitude_baro_m: Some(2.5) });
+        assert_eq!(s.aux().altitude_m, Some(1.2));
+        let mut s = VoService::new(VoConfig::seed(), cam, AltitudeSource::Sonar).unwrap();
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(-1.0), altitude_baro_m: Some(2.5) });
+        assert_eq!(s.aux().altitude_m, None, "invalid sonar, baro not selected");
+        assert_eq!(s.aux().attitude, None, "the seed pipeline does not fuse");
+    }
+
+    #[test]
+    fn a_downscaled_frame_scales_the_intrinsics_once() {
+        let cam = CameraModel { width: 640, height: 480, fx: 600.0, fy: 610.0, cx: 319.5, cy: 239.5, distortion: vec![] };
+        let mut s = VoService::new(VoConfig { initial_altitude_m: Some(2.0), ..VoConfig::seed() }, cam, AltitudeSource::Auto).unwrap();
+        let px = vec![0u8; 320 * 240];
+        let img = GrayImage::packed(&px, 320, 240).unwrap();
+        let (_, note) = s.on_frame(&img, 1).unwrap();
+        let note = note.expect("logged");
+        assert!(note.contains("fx 300.00 fy 305.00 cx 159.50 cy 119.50"), "{note}");
+        let (_, again) = s.on_frame(&img, 2).unwrap();
+        assert!(again.is_none());
+    }
+}
