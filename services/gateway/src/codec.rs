@@ -27,7 +27,7 @@ const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE_LEN: usize = 13;
 const V2_HEADER: usize = 10; // STX + 9
 const V1_HEADER: usize = 6; // STX + 5
-const MAX_FRAME: usize = 280;
+const MAX_FRAME: usize = mavlink::consts::MAX_FRAME_SIZE;
 
 /// Why bytes were dropped (cumulative).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -79,7 +79,7 @@ pub struct Decoder {
 
 enum Step {
     /// A frame of this many bytes, decoded or rejected.
-    Frame(usize, Option<Received>),
+    Frame(usize, Option<Box<Received>>),
     /// Not a frame at this STX: skip one byte.
     Skip,
     /// Not enough bytes yet.
@@ -143,7 +143,7 @@ impl Decoder {
                     pos += n;
                     if let Some(m) = m {
                         self.stats.frames += 1;
-                        out.push(m);
+                        out.push(*m);
                     }
                 }
                 Step::Skip => {
@@ -168,7 +168,8 @@ impl Decoder {
         let len = b[1] as usize;
         let signed = v2 && b[2] & IFLAG_SIGNED != 0;
         if v2 && b[2] & !IFLAG_SIGNED != 0 {
-            // Unknown incompatibility flags: MAVLink 2 says drop the frame.
+            // Unknown incompatibility flags (the `mavlink` crate's 32-bit system id extension
+            // included): MAVLink 2 says drop the frame.
             self.stats.malformed += 1;
             return Step::Skip;
         }
@@ -207,7 +208,7 @@ impl Decoder {
         }
         let version = if v2 { MavlinkVersion::V2 } else { MavlinkVersion::V1 };
         match MavMessage::parse(version, msgid, &b[header..crc_at]) {
-            Ok(m) => Step::Frame(total, Some((MavHeader { system_id: sys, component_id: comp, sequence: seq }, m))),
+            Ok(m) => Step::Frame(total, Some(Box::new((MavHeader { system_id: sys as u32, component_id: comp, sequence: seq }, m)))),
             Err(_) => {
                 self.stats.malformed += 1;
                 Step::Frame(total, None)
@@ -225,7 +226,7 @@ pub struct Encoder {
 impl Encoder {
     pub fn new(system_id: u8, component_id: u8, signing: Option<([u8; 32], u8)>) -> Self {
         Encoder {
-            header: MavHeader { system_id, component_id, sequence: 0 },
+            header: MavHeader { system_id: system_id as u32, component_id, sequence: 0 },
             signing: signing.map(|(key, link)| SigningData::from_config(SigningConfig::new(key, link, true, false))),
         }
     }

@@ -35,6 +35,19 @@ pub enum YawInput {
     Rate,
 }
 
+/// What `ControlMode::Land` from the controller means.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerLand {
+    /// The controller flies the descent (x-y held on VO, the seed's landing on the goal): its
+    /// setpoints are streamed, and the autopilot's own land takes over for the touchdown below
+    /// `land_handover_altitude_m` (or when the controller sends Nav(0, 0, 0, 0)).
+    #[default]
+    Setpoints,
+    /// The autopilot's land mode at once.
+    Autopilot,
+}
+
 /// Who the gateway says it is in its HEARTBEAT.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -78,6 +91,8 @@ pub struct GatewayConfig {
     pub stale_ms: u64,
     /// No fresh controller command for this long: land.
     pub land_after_ms: u64,
+    pub controller_land: ControllerLand,
+    pub land_handover_altitude_m: f64,
     /// Take-off altitude when no `mission/plan` gave one (m above the take-off point).
     pub takeoff_altitude_m: f64,
     /// Take-off is done at this fraction of the altitude.
@@ -157,6 +172,8 @@ impl Default for GatewayConfig {
             max_descent_rate_m_s: 0.7,
             stale_ms: 200,
             land_after_ms: 5000,
+            controller_land: ControllerLand::Setpoints,
+            land_handover_altitude_m: 0.3,
             takeoff_altitude_m: 1.5,
             takeoff_reached_fraction: 0.9,
             takeoff_timeout_ms: 30_000,
@@ -211,5 +228,30 @@ impl GatewayConfig {
         }
         crate::address::Address::parse(&self.address)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_deploy_file_is_the_documented_defaults() {
+        let text = include_str!("../../../deploy/config/gateway.toml");
+        let cfg: GatewayConfig = toml::from_str(text).unwrap();
+        assert_eq!(cfg, GatewayConfig::default());
+        cfg.validate().unwrap();
+    }
+
+    #[test]
+    fn dangerous_values_are_refused() {
+        let bad = |c: GatewayConfig| c.validate().is_err();
+        assert!(bad(GatewayConfig { setpoint_hz: 10.0, ..Default::default() }));
+        assert!(bad(GatewayConfig { max_tilt_rad: 1.5, ..Default::default() }));
+        assert!(bad(GatewayConfig { land_after_ms: 100, ..Default::default() }));
+        assert!(bad(GatewayConfig { address: "udp:nowhere".into(), ..Default::default() }));
+        assert!(toml::from_str::<GatewayConfig>("setpoint_typ = \"attitude\"").is_err(), "typos are errors");
+        let c: GatewayConfig = toml::from_str("setpoint_type = \"velocity\"\nautopilot = \"ardupilot\"").unwrap();
+        assert_eq!((c.setpoint_type, c.autopilot), (SetpointType::Velocity, AutopilotExpectation::Ardupilot));
     }
 }
