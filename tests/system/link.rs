@@ -1,7 +1,6 @@
 //! The zenoh bridge: between two hosts (network namespaces joined by veth
 //! with netem loss and delay), and its handling of bad input from the link.
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use vnav_schemas::{Health, Stamp, VoPose, topics};
@@ -154,7 +153,6 @@ fn bad_input_on_the_link_is_dropped_and_counted() {
     assert!(!lines.is_empty(), "no log line for the dropped messages");
     assert!(lines.len() <= 3, "one line per burst expected, got {}: {lines:?}", lines.len());
     bridge.terminate();
-    let _ = Command::new("true").status();
 }
 
 fn vnav_link_client(port: u16) -> zenoh::Session {
@@ -170,4 +168,49 @@ fn vnav_link_client(port: u16) -> zenoh::Session {
             Err(_) => std::thread::sleep(Duration::from_millis(200)),
         }
     }
+}
+
+#[test]
+fn monitors_attach_locally_and_across_the_link() {
+    let v = unique_vehicle("mon");
+    let port = 26000 + (std::process::id() % 1000) as u16;
+    let cfg = write_config(
+        &format!("mon{port}.toml"),
+        &format!("[link]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\n[[link.export]]\ntopic = \"vo/pose\"\n[[link.export]]\ntopic = \"health/*\"\n"),
+    );
+    let mut c = cmd("vnav-bridge", &v);
+    c.args(["--config"]).arg(&cfg);
+    let bridge = Proc::spawn(c, "bridge");
+    let mut c = cmd("vnav-testpeer", &v);
+    c.args(["pub-pose", "0", "40"]);
+    let _publ = Proc::spawn(c, "pub");
+
+    // Local: rate of vo/pose over two 1 s windows.
+    let mut c = cmd("vnav", &v);
+    c.args(["topic", "hz", "vo/pose", "-n", "2"]);
+    let hz = Proc::spawn(c, "hz");
+    let (_, _) = hz.wait_for(Duration::from_secs(10), |l| l.starts_with("vo/pose:")).expect("no hz report");
+    let (line, _) = hz.wait_for(Duration::from_secs(5), |l| l.starts_with("vo/pose:")).expect("no second hz report");
+    let rate: f64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!((30.0..=50.0).contains(&rate), "local monitor saw {rate} Hz of a 40 Hz topic: {line}");
+
+    // Remote: the same topic through the bridge, as another host sees it.
+    let mut c = cmd("vnav", &v);
+    c.args(["topic", "echo", "vo/pose", "-n", "3", "--remote", &format!("tcp/127.0.0.1:{port}")]);
+    let mut echo = Proc::spawn(c, "echo-remote");
+    let (l, _) = echo.wait_for(Duration::from_secs(15), |l| l.starts_with("VoPose")).expect("remote echo got nothing");
+    assert!(l.contains("stamp: Stamp"), "{l}");
+    assert!(echo.wait_exit(Duration::from_secs(10)).is_some_and(|s| s.success()));
+
+    // Remote topic list sees the pose and the bridge's own heartbeat.
+    let mut c = cmd("vnav", &v);
+    c.args(["topic", "list", "--window", "2.5", "--remote", &format!("tcp/127.0.0.1:{port}")]);
+    let list = Proc::spawn(c, "list-remote");
+    let mut seen = Vec::new();
+    while let Some(l) = list.line(Duration::from_secs(10)) {
+        seen.push(l);
+    }
+    assert!(seen.iter().any(|l| l.starts_with("vo/pose")), "{seen:?}");
+    assert!(seen.iter().any(|l| l.starts_with("health/bridge")), "{seen:?}");
+    drop(bridge);
 }

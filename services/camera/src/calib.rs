@@ -178,7 +178,7 @@ mod tests {
     use super::*;
 
     /// What the simulator's writer produces (byte-identical to OpenCV 4.6's).
-    const SIM_YAML: &str = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5.1200000000000000e+02, 0., 3.1950000000000000e+02, 0.,\n       5.1200000000000000e+02, 2.3950000000000000e+02, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -8.0000000000000002e-02, 1.0000000000000000e-02, 0., 0., 0. ]\n";
+    const SIM_YAML: &str = "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 512., 0., 3.1950000000000000e+02, 0., 512.,\n       2.3950000000000000e+02, 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -8.0000000000000002e-02, 1.0000000000000000e-02, 0., 0., 0. ]\n";
 
     #[test]
     fn reads_the_simulators_yaml_and_round_trips() {
@@ -205,7 +205,7 @@ mod tests {
             CameraCalibration::from_opencv_yaml("%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"),
             Err(CalibError::Missing("camera_matrix"))
         ));
-        let zero_f = SIM_YAML.replace("5.1200000000000000e+02, 0., 3.195", "0., 0., 3.195");
+        let zero_f = SIM_YAML.replace("[ 512., 0., 3.195", "[ 0., 0., 3.195");
         assert!(matches!(CameraCalibration::from_opencv_yaml(&zero_f), Err(CalibError::Invalid(_))));
     }
 }

@@ -5,6 +5,8 @@
 //! Modules: [`fuzzy`] (engine), [`tables`] (the seed's rule tables and the
 //! chosen membership ranges), [`waypoint`] (follower), [`avoidance`],
 //! [`pid`], and [`Controller`], the step the service runs at 50 Hz.
+//! [`yaw`]: the yaw-rate → yaw-angle set-point integrator the service uses,
+//! because the bus's `Nav.yaw` is an angle (see services/controller/src/main.rs).
 //!
 //! Output [`Nav`] = Nav(φ, θ, ψ, ϑ) of Algorithm 5: **roll φ and pitch θ are
 //! attitude set-points (rad, FRD: pitch − flies forward, roll + to the

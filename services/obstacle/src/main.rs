@@ -127,8 +127,12 @@ fn main() -> Result<()> {
     let calibrated = intrinsics_from_yaml(&text).with_context(|| format!("bad calibration {}", path.display()))?;
     let mut camera = calibrated;
     let mut detector = ObstacleDetector::new(camera, cfg.detector).context("obstacle detector")?;
+    let frames = node.subscribe_frames(&topics::CAMERA_FRONT)?;
+    let states = node.subscribe(&topics::VEHICLE_STATE)?;
+    let poses = node.subscribe(&topics::VO_POSE)?;
+    let out = node.publisher(&topics::OBSTACLE_STATE)?;
     tracing::info!(
-        "camera {}x{} fx {:.1} (diagonal FOV {:.1}°), ROI {:?}, rule {:?}",
+        "subscribed; camera {}x{} fx {:.1} (diagonal FOV {:.1}°), ROI {:?}, rule {:?}",
         camera.width,
         camera.height,
         camera.fx,
@@ -137,10 +141,6 @@ fn main() -> Result<()> {
         cfg.detector.rule
     );
 
-    let frames = node.subscribe_frames(&topics::CAMERA_FRONT)?;
-    let states = node.subscribe(&topics::VEHICLE_STATE)?;
-    let poses = node.subscribe(&topics::VO_POSE)?;
-    let out = node.publisher(&topics::OBSTACLE_STATE)?;
     let mut speed = Speed::default();
     let mut gray = Vec::new();
     let mut seq = 0u64;
@@ -161,7 +161,7 @@ fn main() -> Result<()> {
                     PixelFormat::Gray8 => (f.pixels(), h.stride as usize),
                     _ => {
                         to_gray(&h, f.pixels(), &mut gray)?;
-                        (&gray, w as usize)
+                        (gray.as_slice(), w as usize)
                     }
                 };
                 let d = detector.process(pixels, w as usize, ht as usize, stride, h.stamp_ns, speed.get(cfg.speed_timeout_s))?;

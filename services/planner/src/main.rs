@@ -280,7 +280,7 @@ fn main() -> Result<()> {
     tracing::info!("planner {} (safety {} m), pose from {:?}", kind_name(cfg.planner), cfg.safety_distance_m, cfg.pose_source);
     let source = cfg.pose_source;
     let mut svc = Service { cfg, active: None, pose: None, path_id: 0, seq: 0 };
-    let mut publish = |p: PlannerPath, status: &mut vnav_bus::node::Status| -> Result<()> {
+    let publish = |p: PlannerPath, status: &mut vnav_bus::node::Status| -> Result<()> {
         tracing::info!("path {} ({}): {} waypoints, {:.2} m", p.path_id, p.planner, p.waypoints.len(), p.length_m);
         paths.publish(&p)?;
         status.last_error = None;

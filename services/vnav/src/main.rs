@@ -2,8 +2,18 @@
 //! and replay, benchmark.
 
 mod bench_bus;
+mod bench_vo;
+mod eval_vo;
+mod features;
+mod bench_obstacle;
+mod eval_obstacle;
+mod bench_sim;
+mod calibrate;
+mod bench_control;
 mod launch;
+mod plan;
 mod record;
+mod sim_export;
 mod stats;
 mod topic;
 
@@ -58,6 +68,63 @@ enum Cmd {
         /// Only these topics.
         #[arg(long)]
         topic: Vec<String>,
+    },
+    /// Plan a path on a ROS map_server map (or write the example maps).
+    Plan {
+        /// The map's YAML file.
+        map: Option<PathBuf>,
+        /// Start X,Y (north,east metres).
+        #[arg(long, allow_hyphen_values = true)]
+        start: Option<String>,
+        /// Goal X,Y (north,east metres).
+        #[arg(long, allow_hyphen_values = true)]
+        goal: Option<String>,
+        /// sa | optimal
+        #[arg(long, default_value = "sa")]
+        planner: String,
+        /// Flight altitude (m, z = -altitude).
+        #[arg(long, default_value_t = 1.5)]
+        altitude: f64,
+        /// Safety distance around obstacles (m).
+        #[arg(long, default_value_t = 1.0)]
+        safety: f64,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write the indoor/outdoor example maps into this folder instead.
+        #[arg(long)]
+        write_examples: Option<PathBuf>,
+    },
+    /// Camera intrinsics and distortion from chessboard images (Appendix B.2), as OpenCV YAML.
+    Calibrate {
+        /// Image folders, globs (`shots/left*.jpg`) or files.
+        #[arg(required = true)]
+        images: Vec<String>,
+        /// Inner corners COLSxROWS.
+        #[arg(long, default_value = "9x6")]
+        board: String,
+        /// Square size (m).
+        #[arg(long, default_value_t = 0.025)]
+        square: f64,
+        #[arg(short, long, default_value = "calib.yaml")]
+        output: PathBuf,
+    },
+    /// Simulator tools without the bus.
+    Sim {
+        #[command(subcommand)]
+        cmd: SimCmd,
+    },
+    /// Feature study of Sec. 3.3 (SIFT, SIFT-FREAK, ORB, AKAZE, BRISK under noise, rotation, scale).
+    Features {
+        /// Folder of images.
+        folder: PathBuf,
+        /// Output folder for features.{md,csv,svg} (default: current folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Score algorithms on recorded data.
+    Eval {
+        #[command(subcommand)]
+        what: EvalCmd,
     },
     /// Benchmarks (print a table; --json writes the figures).
     Bench {
@@ -121,7 +188,130 @@ enum TopicCmd {
 }
 
 #[derive(Subcommand)]
+enum SimCmd {
+    /// Fly a scenario lock-step and write it as an EuRoC sequence (camera, IMU, ground truth, calibration).
+    Export {
+        scenario: PathBuf,
+        folder: PathBuf,
+        #[arg(long, value_enum, default_value = "down")]
+        camera: sim_export::ExportCamera,
+        /// Override the scenario's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Stop after this much simulated time (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Texture folder (default services/sim/assets).
+        #[arg(long)]
+        assets: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCmd {
+    /// Visual odometry over an EuRoC-layout sequence; figures against its ground truth when present.
+    Vo {
+        /// Sequence folder (holding mav0/cam0/data.csv).
+        folder: PathBuf,
+        /// OpenCV calibration YAML (default: mav0/cam0/calib.yaml).
+        #[arg(long)]
+        calib: Option<PathBuf>,
+        /// Altitude of the first frame (m), as an altitude sensor gives it.
+        #[arg(long)]
+        initial_altitude: Option<f64>,
+        /// seed | keyframe | fused | fast | fast_sift
+        #[arg(long, default_value = "fused")]
+        config: vnav_vo::Mode,
+        /// Estimate CSV (default: <folder>/vo_estimate.csv).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Obstacle detector over an EuRoC-layout frontal sequence: one CSV row per evaluated frame.
+    Obstacle {
+        /// Sequence folder (holding mav0/cam0/data.csv, or a cam0 folder).
+        folder: PathBuf,
+        /// OpenCV calibration YAML (default: beside the images).
+        #[arg(long)]
+        calib: Option<PathBuf>,
+        /// CSV output (default: stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Forward speed (m/s); default: the detector's assumed approach speed.
+        #[arg(long)]
+        speed: Option<f64>,
+        /// speed_adaptive | seed
+        #[arg(long, value_parser = eval_obstacle::parse_rule)]
+        rule: Option<vnav_obstacle::Rule>,
+        /// Detector config TOML (vnav_obstacle::ObstacleConfig, e.g. the [detector] table of deploy/config/obstacle.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
 enum BenchCmd {
+    /// Visual odometry: the seed's flights in lock-step simulation, per configuration.
+    Vo {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value = "640x480")]
+        resolution: String,
+        /// Comma-separated subset of rectangle,square_wave,random,indoor.
+        #[arg(long, value_delimiter = ',', default_value = "rectangle,square_wave,random,indoor")]
+        flights: Vec<String>,
+        /// Comma-separated subset of seed,keyframe,fused,fast,fast_sift.
+        #[arg(long, value_delimiter = ',', default_value = "seed,keyframe,fused,fast")]
+        configs: Vec<vnav_vo::Mode>,
+        /// Folder for the truth-vs-estimate plots.
+        #[arg(long, default_value = "bench-vo")]
+        out: PathBuf,
+    },
+    /// Obstacle detection: approach encounters and negatives in lock-step simulation (Table 4.1).
+    Obstacle {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value_t = 1000)]
+        encounters: usize,
+        /// Obstacle-free segments of 4 s.
+        #[arg(long, default_value_t = 160)]
+        negatives: usize,
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Planner: SA against Theta* on 100 random 50x50 maps and the indoor/outdoor maps.
+    Planner {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value_t = 100)]
+        maps: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Controller: waypoint missions and avoidance encounters in lock-step simulation.
+    Control {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value_t = 1000)]
+        encounters: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Controller config (deploy/config/controller.toml layout; its [controller] table).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Simulator: physics steps per second, render time per frame of both cameras.
+    Sim {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Frames timed per camera and size (after 5 warm-up frames).
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Texture folder (default services/sim/assets).
+        #[arg(long)]
+        assets: Option<PathBuf>,
+    },
     /// Bus latency: iceoryx2 paced and flat out, zenoh on loopback.
     Bus {
         #[arg(long)]
@@ -155,6 +345,34 @@ fn main() -> Result<()> {
             let pace = if fast { record::Pace::AsFastAsTaken } else { record::Pace::Scaled(rate) };
             record::replay(v, &file, pace, &topic)?;
         }
+        Cmd::Bench { what: BenchCmd::Sim { json, frames, assets } } => {
+            let r = bench_sim::run(&bench_sim::Options { frames, physics_steps: 500_000, assets })?;
+            bench_sim::print_table(&r);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::Features { folder, out } => features::run(&folder, out.as_deref())?,
+        Cmd::Eval { what: EvalCmd::Vo { folder, calib, initial_altitude, config, out } } => {
+            let o = eval_vo::Options { folder, calib, initial_altitude, mode: config, out };
+            let r = eval_vo::run(&o)?;
+            eval_vo::print(&o, &r);
+        }
+        Cmd::Bench { what: BenchCmd::Vo { json, resolution, flights, configs, out } } => {
+            bench_vo::run(&bench_vo::Options { json, resolution: bench_vo::parse_resolution(&resolution)?, flights, configs, out })?;
+        }
+        Cmd::Eval { what: EvalCmd::Obstacle { folder, calib, out, speed, rule, config } } => {
+            eval_obstacle::run(&eval_obstacle::Options { folder, calib, out, speed, rule, config })?;
+        }
+        Cmd::Bench { what: BenchCmd::Obstacle { json, encounters, negatives, threads, seed } } => {
+            let r = bench_obstacle::run(&bench_obstacle::Options { encounters, negatives, threads, seed })?;
+            bench_obstacle::print_table(&r);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
+                println!("wrote {}", p.display());
+            }
+        }
         Cmd::Bench { what: BenchCmd::Bus { json, samples } } => {
             let r = bench_bus::run(&bench_bus::Options { samples, vehicle: format!("bench{}", std::process::id()) })?;
             bench_bus::print_table(&r);
@@ -162,6 +380,33 @@ fn main() -> Result<()> {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
                 println!("wrote {}", p.display());
             }
+        }
+        Cmd::Plan { map, start, goal, planner, altitude, safety, json, write_examples } => match (write_examples, map, start, goal) {
+            (Some(dir), _, _, _) => plan::write_examples(&dir)?,
+            (None, Some(map), Some(start), Some(goal)) => plan::plan(&plan::PlanArgs { map, start, goal, planner, altitude, safety, json })?,
+            _ => anyhow::bail!("usage: vnav plan <map.yaml> --start X,Y --goal X,Y [--planner sa|optimal] [--json PATH]"),
+        },
+        Cmd::Bench { what: BenchCmd::Planner { json, maps, seed } } => {
+            let r = plan::bench_planner(maps, seed)?;
+            plan::print_planner(&r);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::Bench { what: BenchCmd::Control { json, encounters, seed, config } } => {
+            let base = bench_control::load_config(config.as_deref())?;
+            let (m, a) = bench_control::run(&base, encounters, seed)?;
+            let machine = plan::machine();
+            bench_control::print_table(&machine, &m, &a);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&bench_control::to_json(&machine, &m, &a))?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::Calibrate { images, board, square, output } => calibrate::run(&images, &board, square, &output)?,
+        Cmd::Sim { cmd: SimCmd::Export { scenario, folder, camera, seed, duration, assets } } => {
+            sim_export::run(&scenario, &folder, &sim_export::ExportOptions { camera, seed, max_duration_s: duration, assets })?;
         }
         Cmd::BenchPeer { transport, topic, count, regime, endpoint, no_warmup } => {
             bench_bus::peer(&transport, v, &topic, count, &regime, endpoint.as_deref(), !no_warmup)?;

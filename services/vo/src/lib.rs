@@ -105,6 +105,18 @@
 //!   the tracks by the same RANSAC; FREAK + detection only on keyframes.
 //!   `VoConfig::fast_sift()` does the same with SIFT at half resolution.
 //!
+//! ## Service and tools
+//!
+//! * `vnav-vo` (`src/main.rs`, [`service`]): `camera/down/frame` (latest,
+//!   pixels in place; colour/JPEG converted to gray) + `vehicle/state`
+//!   (sonar/baro altitude, IMU attitude when fusing) → `vo/pose` per frame
+//!   with the frame's seq and stamp. Config `deploy/config/vo.toml`.
+//! * `vnav eval vo` scores any EuRoC-layout sequence ([`euroc`],
+//!   [`metrics`] with a rigid alignment: a recording's world frame is its
+//!   own); `vnav bench vo` flies the seed's flights in lock-step simulation
+//!   ([`metrics`] without alignment: the VO's world is the simulator's).
+//! * [`Mode`] names the presets (`seed | keyframe | fused | fast | fast_sift`).
+
 //! ## Measured (release, `tests/bench.rs`, 150-frame synthetic 6 m flight
 //! at 30 Hz over gravel, 2.0-2.4 m, 40° yaw; machine loaded by other builds,
 //! load average ≈ 5 on 2 cores, so absolute times are pessimistic)

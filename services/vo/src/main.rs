@@ -30,12 +30,16 @@ fn main() -> Result<()> {
     let frames = node.subscribe_frames(&topics::CAMERA_DOWN)?;
     let state = node.subscribe(&topics::VEHICLE_STATE)?;
     let poses = node.publisher(&topics::VO_POSE)?;
+    tracing::info!("subscribed camera/down/frame and vehicle/state, publishing vo/pose");
     let mut seq = 0u64;
     let mut gray = Mat::default();
     node.run(&[&frames, &state], None, |event, _status| {
         match event {
             Event::Input(0) => {
-                let Some(f) = frames.latest()? else { return Ok(Flow::Continue) };
+                // Every frame in order (the subscriber buffer holds at most two):
+                // chaining homographies needs consecutive frames, and a replay
+                // "as fast as subscribers take" then gives the recorded trajectory.
+                while let Some(f) = frames.recv()? {
                 let h = *f.header();
                 let t0 = Instant::now();
                 let (w, hh, stride) = (h.width as usize, h.height as usize, h.stride as usize);
@@ -66,6 +70,7 @@ fn main() -> Result<()> {
                     processing_ms: t0.elapsed().as_secs_f64() * 1e3,
                 };
                 poses.publish(&msg)?;
+                }
             }
             Event::Input(1) => {
                 while let Some(s) = state.recv()? {
@@ -106,7 +111,7 @@ fn to_gray(format: PixelFormat, px: &[u8], w: usize, h: usize, stride: usize, ou
             let code = if format == PixelFormat::Bgr8 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_RGB2GRAY };
             imgproc::cvt_color_def(&m, out, code)?;
         }
-        PixelFormat::Gray8 => unreachable!("gray frames are used in place"),
+        PixelFormat::Gray8 => bail!("gray frames are used in place"),
     }
     Ok(())
 }

@@ -3,10 +3,9 @@
 //! vignetting, and sensor noise (read noise + shot noise), then quantisation to 8 bits.
 //!
 //! Determinism: one ChaCha8 stream per camera (seeded from the config) draws every random
-//! quantity of a frame, in a fixed order; per-pixel noise comes from a SplitMix64 counter
-//! stream keyed by a ChaCha draw per frame (ChaCha per pixel would cost more than the whole
-//! ground render), approximated Gaussian by the sum of four uniforms (Irwin-Hall, 4 terms:
-//! |excess kurtosis| 0.3, more than good enough for pixel noise).
+//! quantity of a frame, in a fixed order; per-pixel noise is read from a fixed table of
+//! normal samples at per-row offsets keyed by a ChaCha draw per frame (a hash per pixel
+//! would cost more than the whole ground render; see [`expose`]).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -146,6 +145,7 @@ fn splitmix64(state: &mut u64) -> u64 {
 }
 
 /// Approximately N(0, 1) from one 64-bit draw (sum of four 16-bit uniforms).
+#[cfg(test)]
 #[inline(always)]
 fn gauss(bits: u64) -> f32 {
     let s = (bits & 0xffff) + ((bits >> 16) & 0xffff) + ((bits >> 32) & 0xffff) + (bits >> 48);
@@ -153,9 +153,26 @@ fn gauss(bits: u64) -> f32 {
     (s as f32 - 131_070.0) * (1.0 / 37_837.23)
 }
 
+/// Standard normal samples the pixel noise reads from (2^17, drawn once from a fixed
+/// ChaCha8 stream). Each row of each frame starts at its own offset, drawn from the frame's
+/// `noise_key`, and reads the table contiguously: the per-pixel cost is one load (a hash per
+/// pixel costs more than the ground render), and contiguous reads let the exposure loop
+/// vectorise. Two rows of a frame share noise only if their offsets coincide (about one
+/// pair per 480-row frame, never the same pair twice).
+const NOISE_LEN: usize = 1 << 17;
+
+fn noise_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x6e6f_6973_6500_0001);
+        (0..NOISE_LEN).map(|_| StandardNormal.sample(&mut rng)).collect()
+    })
+}
+
 /// Turns the 8.8 fixed-point radiance (`C` channels, RGB order) into 8-bit output: gain ×
-/// (1 + gradient) × vignetting, plus noise, rounded and saturated. `C = 3` writes BGR
-/// (OpenCV's order). `out` rows start every `stride` bytes.
+/// (1 + gradient) × vignetting, plus noise of σ² = read² + shot · signal (signal in DN,
+/// clamped to 0..=255), rounded and saturated. `C = 3` writes BGR (OpenCV's order). `out`
+/// rows start every `stride` bytes.
 #[allow(clippy::too_many_arguments)]
 pub fn expose<const C: usize>(
     cfg: &PhotometricConfig,
@@ -171,36 +188,53 @@ pub fn expose<const C: usize>(
     // Vignetting 1 - k r² with r normalised to 1 at the corners.
     let k = cfg.vignetting * 0.5;
     let noisy = cfg.read_noise_dn > 0.0 || cfg.shot_noise_dn > 0.0;
-    // σ(signal) for every output level: no sqrt per pixel.
-    let mut sigma = [0f32; 256];
-    for (v, s) in sigma.iter_mut().enumerate() {
-        *s = (cfg.read_noise_dn * cfg.read_noise_dn + cfg.shot_noise_dn * v as f32).sqrt();
-    }
+    let (read2, shot) = (cfg.read_noise_dn * cfg.read_noise_dn, cfg.shot_noise_dn);
+    // Per column: x offset and x² of the vignetting (the row terms are added per row).
+    let mut col_dx = vec![0f32; width];
     let mut col_sq = vec![0f32; width];
-    for (u, c) in col_sq.iter_mut().enumerate() {
-        let x = (u as f32 - cx) * ix;
-        *c = x * x;
+    for u in 0..width {
+        col_dx[u] = u as f32 - cx;
+        let x = col_dx[u] * ix;
+        col_sq[u] = x * x;
     }
+    let table = noise_table();
+    let row_len = C * width;
+    let span = NOISE_LEN.saturating_sub(row_len).max(1) as u64;
     let mut state = fx.noise_key;
     let scale = fx.gain * (1.0 / 256.0);
+    let mut vals = vec![0f32; row_len];
     for v in 0..height {
         let y = (v as f32 - cy) * iy;
         let row_base = scale * (1.0 + fx.gradient[1] * y);
         let row_gx = scale * fx.gradient[0] * ix;
-        let y2 = y * y;
-        let src = &radiance[C * v * width..C * (v + 1) * width];
-        let dst = &mut out[v * stride..v * stride + C * width];
+        let ky = 1.0 - k * y * y;
+        let src = &radiance[v * row_len..(v + 1) * row_len];
+        // Pass 1: radiance x gain (branch-free, vectorised).
         for u in 0..width {
-            let g = (row_base + row_gx * (u as f32 - cx)) * (1.0 - k * (col_sq[u] + y2));
+            let g = (row_base + row_gx * col_dx[u]) * (ky - k * col_sq[u]);
             for c in 0..C {
-                let mut val = src[C * u + c] as f32 * g;
-                if noisy {
-                    let s = sigma[(val as usize).min(255)];
-                    val += s * gauss(splitmix64(&mut state));
+                vals[C * u + c] = src[C * u + c] as f32 * g;
+            }
+        }
+        // Pass 2: noise from the row's stretch of the table (one draw per row).
+        if noisy {
+            let start = (splitmix64(&mut state) % span) as usize;
+            let noise = &table[start..start + row_len.min(NOISE_LEN)];
+            for (val, n) in vals.iter_mut().zip(noise) {
+                *val += (read2 + shot * val.clamp(0.0, 255.0)).sqrt() * n;
+            }
+        }
+        let dst = &mut out[v * stride..v * stride + row_len];
+        if C == 1 {
+            for (d, val) in dst.iter_mut().zip(&vals) {
+                *d = (val + 0.5) as u8; // float -> int casts saturate
+            }
+        } else {
+            // RGB -> BGR.
+            for (d, p) in dst.chunks_exact_mut(C).zip(vals.chunks_exact(C)) {
+                for c in 0..C {
+                    d[C - 1 - c] = (p[c] + 0.5) as u8;
                 }
-                // RGB -> BGR for three channels.
-                let oc = if C == 3 { 2 - c } else { c };
-                dst[C * u + oc] = (val + 0.5) as u8; // float -> int casts saturate
             }
         }
     }

@@ -133,6 +133,77 @@ fn store<const C: usize>(dst: &mut [u16], u: usize, v: [u32; C]) {
     }
 }
 
+/// Pixels per chunk. A chunk's homography is computed in one branch-free loop the compiler
+/// vectorises (no per-pixel test), its texels fetched in a second loop; the mip level is
+/// chosen once per chunk from its middle pixel (along 16 pixels the footprint changes by far
+/// less than the factor 2 between levels, except at grazing angles where the chunk is near
+/// the horizon and mostly sky). A chunk with any pixel off the ground (background, invalid
+/// ray) takes the per-pixel path.
+const CHUNK: usize = 16;
+
+/// Shades the chunk `dst[C·u0 ..]` of `n` ground pixels from homogeneous (X, Y, W).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn shade_chunk<const C: usize>(tex: &MipTexture, gf: &GroundFrame, xs: &[f32; CHUNK], ys: &[f32; CHUNK], ws: &[f32; CHUNK], n: usize, u0: usize, dst: &mut [u16]) {
+    let w_mid = ws[n / 2];
+    let level = mip_level_area(gf.area_k / (w_mid * w_mid * w_mid), tex.max_level());
+    let lv = &tex.gray[level];
+    let (sc, off) = (lv.scale, lv.offset);
+    let mut fx = [0i32; CHUNK];
+    let mut fy = [0i32; CHUNK];
+    for i in 0..CHUNK {
+        // Whole chunk (a short last chunk computes a few unused lanes): no trip-count branch.
+        let inv = 1.0 / ws[i];
+        fx[i] = (xs[i] * inv * sc + off) as i32;
+        fy[i] = (ys[i] * inv * sc + off) as i32;
+    }
+    let light = gf.light_fix;
+    let out = &mut dst[C * u0..C * (u0 + n)];
+    if C == 1 {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = ((lv.sample_fixed(fx[i], fy[i])[0] * light) >> 8).min(65535) as u16;
+        }
+    } else {
+        match &tex.rgb {
+            Some(levels) => {
+                let lv = &levels[level.min(levels.len() - 1)];
+                for i in 0..n {
+                    let rgb = lv.sample_fixed(fx[i], fy[i]);
+                    for c in 0..C {
+                        out[C * i + c] = ((rgb[c] * light) >> 8).min(65535) as u16;
+                    }
+                }
+            }
+            None => {
+                for i in 0..n {
+                    let g = ((lv.sample_fixed(fx[i], fy[i])[0] * light) >> 8).min(65535) as u16;
+                    for c in 0..C {
+                        out[C * i + c] = g;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Gray background of a chunk that sees no ground: [`background`] per pixel, branch-free
+/// (the BT.601 luma of the sky gradient is the gradient of the lumas).
+#[inline(always)]
+fn sky_chunk_gray(bg: &Background, ws: &[f32; CHUNK], xy: &[f32], n: usize, out: &mut [u16]) {
+    let luma = |c: [u8; 3]| 0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32;
+    match *bg {
+        Background::Flat(c) => out.fill(((luma(c) * 256.0) as u32).min(65535) as u16),
+        Background::Sky { horizon, zenith } => {
+            let (h, z) = (luma(horizon), luma(zenith));
+            for i in 0..n {
+                let (x, y) = (xy[2 * i], xy[2 * i + 1]);
+                let e = (-ws[i] / (x * x + y * y + 1.0).sqrt()).clamp(0.0, 1.0);
+                out[i] = (((h + (z - h) * e) * 256.0) as u32).min(65535) as u16;
+            }
+        }
+    }
+}
+
 /// Renders pixels `u0..u1` of row `v` that see only ground or background, from the
 /// affine pixel -> normalised map (no distortion): the row-incremental homography.
 #[allow(clippy::too_many_arguments)]
@@ -157,25 +228,40 @@ pub(crate) fn span_pinhole<const C: usize>(
         step[i] = g[i][0] * ifx;
     }
     let max_level = tex.max_level();
-    for u in u0..u1 {
-        let uf = u as f32;
-        let w = base[2] + uf * step[2];
-        if w > gf.w_min {
-            let (tx, ty, level) = gf.texel(base[0] + uf * step[0], base[1] + uf * step[1], w, max_level);
-            let mut o = [0u32; C];
-            if C == 1 {
-                o[0] = (tex.sample_gray(level, tx, ty) * gf.light_fix) >> 8;
-            } else {
-                let rgb = tex.sample_rgb(level, tx, ty);
-                for c in 0..C {
-                    o[c] = (rgb[c] * gf.light_fix) >> 8;
+    let (mut xs, mut ys, mut ws) = ([0f32; CHUNK], [0f32; CHUNK], [1f32; CHUNK]);
+    let mut u = u0;
+    while u < u1 {
+        let n = (u1 - u).min(CHUNK);
+        for i in 0..CHUNK {
+            let uf = (u + i) as f32;
+            xs[i] = base[0] + uf * step[0];
+            ys[i] = base[1] + uf * step[1];
+            ws[i] = base[2] + uf * step[2];
+        }
+        if ws[..n].iter().all(|w| *w > gf.w_min) {
+            shade_chunk::<C>(tex, gf, &xs, &ys, &ws, n, u, dst);
+        } else {
+            for i in 0..n {
+                let w = ws[i];
+                if w > gf.w_min {
+                    let (tx, ty, level) = gf.texel(xs[i], ys[i], w, max_level);
+                    let mut o = [0u32; C];
+                    if C == 1 {
+                        o[0] = (tex.sample_gray(level, tx, ty) * gf.light_fix) >> 8;
+                    } else {
+                        let rgb = tex.sample_rgb(level, tx, ty);
+                        for c in 0..C {
+                            o[c] = (rgb[c] * gf.light_fix) >> 8;
+                        }
+                    }
+                    store::<C>(dst, u + i, o);
+                } else {
+                    let x = x0 + (u + i) as f32 * ifx;
+                    store::<C>(dst, u + i, background::<C>(bg, w, (x * x + y * y + 1.0).sqrt()));
                 }
             }
-            store::<C>(dst, u, o);
-        } else {
-            let x = x0 + uf * ifx;
-            store::<C>(dst, u, background::<C>(bg, w, (x * x + y * y + 1.0).sqrt()));
         }
+        u += n;
     }
 }
 
@@ -190,19 +276,34 @@ pub(crate) fn span_table<const C: usize>(
     dst: &mut [u16],
 ) {
     let g = &gf.g;
-    for u in u0..u1 {
-        let (x, y) = (xy[2 * u], xy[2 * u + 1]);
-        if x.is_nan() {
-            store::<C>(dst, u, [0; C]);
-            continue;
+    let (mut xs, mut ys, mut ws) = ([0f32; CHUNK], [0f32; CHUNK], [1f32; CHUNK]);
+    let mut u = u0;
+    while u < u1 {
+        let n = (u1 - u).min(CHUNK);
+        let row = &xy[2 * u..2 * (u + n)];
+        for i in 0..n {
+            let (x, y) = (row[2 * i], row[2 * i + 1]);
+            xs[i] = g[0][0] * x + g[0][1] * y + g[0][2];
+            ys[i] = g[1][0] * x + g[1][1] * y + g[1][2];
+            ws[i] = g[2][0] * x + g[2][1] * y + g[2][2];
         }
-        let w = g[2][0] * x + g[2][1] * y + g[2][2];
-        if w > gf.w_min {
-            let px = g[0][0] * x + g[0][1] * y + g[0][2];
-            let py = g[1][0] * x + g[1][1] * y + g[1][2];
-            store::<C>(dst, u, ground_sample::<C>(tex, gf, px, py, w));
+        // An invalid ray (NaN) fails both tests.
+        if ws[..n].iter().all(|w| *w > gf.w_min) {
+            shade_chunk::<C>(tex, gf, &xs, &ys, &ws, n, u, dst);
+        } else if C == 1 && ws[..n].iter().all(|w| *w <= gf.w_min) {
+            sky_chunk_gray(bg, &ws, row, n, &mut dst[u..u + n]);
         } else {
-            store::<C>(dst, u, background::<C>(bg, w, (x * x + y * y + 1.0).sqrt()));
+            for i in 0..n {
+                let (x, y) = (row[2 * i], row[2 * i + 1]);
+                if x.is_nan() {
+                    store::<C>(dst, u + i, [0; C]);
+                } else if ws[i] > gf.w_min {
+                    store::<C>(dst, u + i, ground_sample::<C>(tex, gf, xs[i], ys[i], ws[i]));
+                } else {
+                    store::<C>(dst, u + i, background::<C>(bg, ws[i], (x * x + y * y + 1.0).sqrt()));
+                }
+            }
         }
+        u += n;
     }
 }

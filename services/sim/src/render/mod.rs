@@ -36,6 +36,12 @@
 //! - Motion blur averages sub-poses over the exposure (box shutter) when enabled.
 //! - Frames are 8-bit gray (BT.601 luma) or BGR, written into a caller buffer with any
 //!   row stride (shared memory in place).
+//! - Speed (one core, the target ≤ 3 ms for a 640x480 downward frame): the ground
+//!   is rendered in chunks of 16 pixels (homography in one branch-free, vectorised loop, mip
+//!   level once per chunk, unchecked fixed-point bilinear fetches), sky chunks likewise, and
+//!   the exposure pass reads its noise from a table instead of hashing per pixel.
+//! - Obstacles may move at constant velocity ([`Scene::at_time`]); the simulator swaps the
+//!   cameras' scene per frame ([`CameraRenderer::set_scene`]).
 
 pub mod camera;
 pub mod distortion;

@@ -145,19 +145,34 @@ impl<const C: usize> MirrorLevel<C> {
         // Saturating casts: coordinates beyond ±8M texels (or NaN) give a valid texel.
         let fx = (x * self.scale + self.offset) as i32;
         let fy = (y * self.scale + self.offset) as i32;
+        self.sample_fixed(fx, fy)
+    }
+
+    /// Bilinear sample at this level's 8.8 fixed-point coordinates (`x * scale + offset`
+    /// truncated): any i32 is valid (the mirror period is a mask).
+    #[inline(always)]
+    pub fn sample_fixed(&self, fx: i32, fy: i32) -> [u32; C] {
         let ix = ((fx >> 8) & self.mask_x) as usize;
         let iy = ((fy >> 8) & self.mask_y) as usize;
         let wx = (fx & 255) as u32;
         let wy = (fy & 255) as u32;
         let i00 = C * (iy * self.stride + ix);
         let i10 = i00 + C * self.stride;
+        // ix ≤ 2W - 1 and iy ≤ 2H - 1 (masks), and the level stores 2W + 1 columns and 2H + 1
+        // rows, so i10 + 2C - 1 is inside `data` (checked in debug builds).
+        debug_assert!(i10 + 2 * C <= self.data.len());
         let d = &self.data;
         let mut out = [0u32; C];
         for (c, o) in out.iter_mut().enumerate() {
-            let a = d[i00 + c] as u32;
-            let b = d[i00 + C + c] as u32;
-            let p = d[i10 + c] as u32;
-            let q = d[i10 + C + c] as u32;
+            // SAFETY: in bounds by the mask argument above.
+            let (a, b, p, q) = unsafe {
+                (
+                    *d.get_unchecked(i00 + c) as u32,
+                    *d.get_unchecked(i00 + C + c) as u32,
+                    *d.get_unchecked(i10 + c) as u32,
+                    *d.get_unchecked(i10 + C + c) as u32,
+                )
+            };
             let top = a * (256 - wx) + b * wx;
             let bot = p * (256 - wx) + q * wx;
             *o = (top * (256 - wy) + bot * wy) >> 8;

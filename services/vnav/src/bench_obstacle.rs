@@ -1,0 +1,780 @@
+//! `vnav bench obstacle`: the obstacle detector (vnav-obstacle) in lock-step
+//! simulation with the simulator's frontal camera (vnav-sim `FrontCamera`,
+//! no bus), the seed's two scenarios of Sec. 4.2 / Table 4.1:
+//! - **flight**: the vehicle flies straight at 0.5-2 m/s towards an obstacle
+//!   in its path (the detector gets the true forward speed, as from
+//!   `vehicle/state`);
+//! - **hover**: the vehicle hovers and the obstacle comes at it at 0.5-2 m/s
+//!   (the scene is rebuilt each frame with the obstacle moved; the detector
+//!   gets speed 0 and assumes its configured 1 m/s approach).
+//!
+//! Obstacles: people (0.5-0.7 × 1.7-1.9 m panels with the astronaut photo),
+//! boxes, pillars, trees and walls (photos or tiled textures, random sizes,
+//! tints, placement), and textureless walls; indoor (hall light, gravel floor,
+//! textured back wall) and outdoor (sun, grass, sky, far trees). Each
+//! approach starts 2.4-3.0 m from the obstacle's surface and ends at 0.4 m;
+//! 640×360 at 30 Hz with the simulator's AR.Drone-like frontal lens (92°
+//! diagonal, barrel distortion), sensor noise, exposure drift and a small
+//! attitude wobble.
+//!
+//! Scoring (per encounter):
+//! - textured, flight: success when the first detection happens with the
+//!   surface between 0.5 and 1.2 m (the target); earlier is "early",
+//!   none before 0.5 m "missed";
+//! - textured, hover: the detector cannot know the obstacle's speed, so it
+//!   keeps the time to contact instead (1 m at the assumed 1 m/s): success
+//!   when the first detection's true time to contact is 0.5-1.2 s, i.e. the
+//!   same window at the assumed speed;
+//! - textureless walls: success when the detector says "cannot see" (or
+//!   detects) before 0.5 m: the controller slows down;
+//! - the free zone: at the first detection the widest τ (Algorithm 8) is
+//!   chosen; it "clears" when it is non-empty and the obstacle's true image
+//!   box covers under 10 % of it (walls wider than the view have no free
+//!   zone and are not counted);
+//! - negatives (objects passing 1.0-2.0 m beside the path, static scenes
+//!   while hovering, sideways flight, forward flight with nothing within 6 m):
+//!   a false alarm is a run of detected frames (one alarm per onset), per 10
+//!   minutes of this obstacle-free flight.
+//!
+//! Timing: a separate single-threaded pass (OpenCV on one thread) over
+//! rendered approaches, per `process` call, with the ROI and with the whole
+//! image; CPU time of the calling thread and wall time.
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Value, json};
+use vnav_obstacle::{CameraIntrinsics, Detection, ObstacleConfig, ObstacleDetector, intrinsics_from_yaml};
+use vnav_sim::render::{
+    Background, BodyPose, CameraConfig, CameraPose, FrontCamera, GroundLayer, Lighting, Mapping, MipTexture, Obstacle, PixelFormat, Scene, Surface, Texture,
+    asset_dir,
+};
+
+use crate::stats::quantile;
+
+pub struct Options {
+    /// Approach encounters (textured and textureless, both scenarios).
+    pub encounters: usize,
+    /// Negative segments of 4 s each.
+    pub negatives: usize,
+    pub threads: usize,
+    pub seed: u64,
+}
+
+const W: u32 = 640;
+const H: u32 = 360;
+const FPS: f64 = 30.0;
+const END_M: f64 = 0.4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+enum Kind {
+    Person,
+    Box,
+    Pillar,
+    Tree,
+    Wall,
+    Textureless,
+}
+
+impl Kind {
+    const ALL: [Kind; 6] = [Kind::Person, Kind::Box, Kind::Pillar, Kind::Tree, Kind::Wall, Kind::Textureless];
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Person => "person",
+            Kind::Box => "box",
+            Kind::Pillar => "pillar",
+            Kind::Tree => "tree",
+            Kind::Wall => "wall",
+            Kind::Textureless => "textureless_wall",
+        }
+    }
+}
+
+struct Textures {
+    astronaut: Arc<MipTexture>,
+    coffee: Arc<MipTexture>,
+    rocket: Arc<MipTexture>,
+    chelsea: Arc<MipTexture>,
+    brick: Arc<MipTexture>,
+    gravel: Arc<MipTexture>,
+    grass: Arc<MipTexture>,
+}
+
+impl Textures {
+    fn load() -> Result<Self> {
+        let l = |n: &str| -> Result<Arc<MipTexture>> {
+            let p = asset_dir().join(n);
+            Ok(Arc::new(MipTexture::new(&Texture::from_path(&p).with_context(|| format!("texture {}", p.display()))?)))
+        };
+        Ok(Self {
+            astronaut: l("astronaut.png")?,
+            coffee: l("coffee.png")?,
+            rocket: l("rocket.jpg")?,
+            chelsea: l("chelsea.png")?,
+            brick: l("brick.png")?,
+            gravel: l("gravel.png")?,
+            grass: l("grass.png")?,
+        })
+    }
+}
+
+fn tint(r: &mut ChaCha8Rng, lo: f32, hi: f32) -> [f32; 3] {
+    let g = r.random_range(lo..hi);
+    [g * r.random_range(0.9..1.1), g * r.random_range(0.9..1.1), g * r.random_range(0.9..1.1)]
+}
+
+fn fit(t: &Arc<MipTexture>, tint: [f32; 3]) -> Surface {
+    Surface::Textured { texture: t.clone(), mapping: Mapping::Fit, tint }
+}
+
+fn tile(t: &Arc<MipTexture>, m_per_px: f64, tint: [f32; 3]) -> Surface {
+    Surface::Textured { texture: t.clone(), mapping: Mapping::Tile { m_per_px: m_per_px as f32 }, tint }
+}
+
+/// A random textured surface for a box, pillar or wall.
+fn object_surface(r: &mut ChaCha8Rng, tx: &Textures, photos: bool) -> Surface {
+    let t = tint(r, 0.75, 1.15);
+    match r.random_range(0..if photos { 5 } else { 3 }) {
+        0 => tile(&tx.brick, r.random_range(0.002..0.004), t),
+        1 => tile(&tx.gravel, r.random_range(0.0015..0.003), t),
+        2 => tile(&tx.grass, r.random_range(0.002..0.004), t),
+        3 => fit(&tx.coffee, t),
+        _ => fit(if r.random_bool(0.5) { &tx.rocket } else { &tx.chelsea }, t),
+    }
+}
+
+/// One obstacle with its collision geometry, relative to a path along +north
+/// at east = 0.
+struct Placed {
+    obstacle: Obstacle,
+    /// Distance (m) along the path from north coordinate `x` (at height `h`
+    /// above ground, `y` east) to the obstacle's surface, if the path hits it.
+    geom: Geom,
+}
+
+#[derive(Clone, Copy)]
+enum Geom {
+    /// Vertical plane facing south at north `x0`, spanning east `y0..y1`.
+    Plane { x0: f64, y0: f64, y1: f64, top: f64 },
+    /// Vertical cylinder (centre n/e, radius, top height).
+    Cylinder { n: f64, e: f64, r: f64, top: f64 },
+    /// Tree: trunk cylinder + ellipsoidal crown (centre height, half height, radius).
+    Tree { n: f64, e: f64, trunk: f64, hc: f64, hh: f64, rc: f64 },
+}
+
+impl Geom {
+    fn distance(&self, x: f64, y: f64, h: f64) -> Option<f64> {
+        let circle = |n: f64, e: f64, r: f64| -> Option<f64> {
+            let dy = y - e;
+            (dy.abs() < r).then(|| n - x - (r * r - dy * dy).sqrt())
+        };
+        match *self {
+            Geom::Plane { x0, y0, y1, top } => (y >= y0 && y <= y1 && h <= top).then_some(x0 - x),
+            Geom::Cylinder { n, e, r, top } => {
+                if h <= top {
+                    circle(n, e, r)
+                } else {
+                    None
+                }
+            }
+            Geom::Tree { n, e, trunk, hc, hh, rc } => {
+                let mut d = if h <= hc { circle(n, e, trunk) } else { None };
+                let z = (h - hc) / hh;
+                if z.abs() < 1.0
+                    && let Some(c) = circle(n, e, rc * (1.0 - z * z).sqrt())
+                {
+                    d = Some(d.map_or(c, |t: f64| t.min(c)));
+                }
+                d
+            }
+        }
+    }
+    /// Corners of the obstacle's box for its image extent.
+    fn corners(&self) -> Vec<Vector3<f64>> {
+        let (n0, n1, e0, e1, top) = match *self {
+            Geom::Plane { x0, y0, y1, top } => (x0, x0, y0, y1, top),
+            Geom::Cylinder { n, e, r, top } => (n - r, n + r, e - r, e + r, top),
+            Geom::Tree { n, e, rc, hc, hh, .. } => (n - rc, n + rc, e - rc, e + rc, hc + hh),
+        };
+        let mut v = Vec::new();
+        for nn in [n0, n1] {
+            for ee in [e0, e1] {
+                for zz in [0.0, -top] {
+                    v.push(Vector3::new(nn, ee, zz));
+                }
+            }
+        }
+        v
+    }
+}
+
+/// An obstacle of `kind` whose surface in the path is at north `x_s`, with
+/// the path at east `y_path`, camera height `alt`.
+fn make_obstacle(kind: Kind, r: &mut ChaCha8Rng, tx: &Textures, x_s: f64, alt: f64) -> Placed {
+    match kind {
+        Kind::Person => {
+            let (w, h) = (r.random_range(0.5..0.7), r.random_range(1.7..1.9));
+            let e = r.random_range(-0.25..0.25) * w;
+            let o = Obstacle::panel(Vector3::new(x_s, e, 0.0), 0.0, w, h, fit(&tx.astronaut, tint(r, 0.8, 1.15)));
+            Placed { obstacle: o, geom: Geom::Plane { x0: x_s, y0: e - w / 2.0, y1: e + w / 2.0, top: h } }
+        }
+        Kind::Box => {
+            let (l, w, h) = (r.random_range(0.5..1.0), r.random_range(0.6..1.2), alt + r.random_range(0.3..0.7));
+            let e = r.random_range(-0.25..0.25) * w;
+            let o = Obstacle::cuboid(Vector3::new(x_s + l / 2.0, e, 0.0), 0.0, l, w, h, object_surface(r, tx, true));
+            Placed { obstacle: o, geom: Geom::Plane { x0: x_s, y0: e - w / 2.0, y1: e + w / 2.0, top: h } }
+        }
+        Kind::Pillar => {
+            let rad = r.random_range(0.15..0.4);
+            let e = r.random_range(-0.3..0.3) * rad;
+            let top = r.random_range(2.5..4.0);
+            let o = Obstacle::pillar(Vector3::new(x_s + rad, e, 0.0), rad, top, object_surface(r, tx, false));
+            Placed { obstacle: o, geom: Geom::Cylinder { n: x_s + rad, e, r: rad, top } }
+        }
+        Kind::Tree => {
+            let height: f64 = r.random_range(2.5..4.0);
+            let trunk = r.random_range(0.12..0.25);
+            let rc = r.random_range(0.8..1.3);
+            let hh = (0.3 * height).min(1.2 * rc).max(1e-3);
+            let hc = height - hh;
+            let e = r.random_range(-0.3..0.3) * trunk;
+            // Where the path meets the tree: the crown if at its height, else the trunk.
+            let g0 = Geom::Tree { n: 0.0, e, trunk, hc, hh, rc };
+            let off = -g0.distance(0.0, 0.0, alt).unwrap_or(-trunk);
+            let n = x_s + off;
+            let bark = tile(&tx.gravel, r.random_range(0.0015..0.003), [0.75, 0.6, 0.45]);
+            let leaves = tile(&tx.grass, r.random_range(0.002..0.004), [0.55, 0.95, 0.45]);
+            let o = Obstacle::tree(Vector3::new(n, e, 0.0), height, trunk, rc, bark, leaves);
+            Placed { obstacle: o, geom: Geom::Tree { n, e, trunk, hc, hh, rc } }
+        }
+        Kind::Wall | Kind::Textureless => {
+            let w = r.random_range(4.0..8.0);
+            let e = r.random_range(-0.3..0.3) * w;
+            let surface = if kind == Kind::Wall {
+                // Tiled textures: a photo stretched over metres is a blur up close.
+                object_surface(r, tx, false)
+            } else {
+                let g = r.random_range(110..210u8);
+                Surface::Flat { rgb: [g, g, g.saturating_sub(5)] }
+            };
+            let o = Obstacle::panel(Vector3::new(x_s, e, 0.0), 0.0, w, 3.0, surface);
+            Placed { obstacle: o, geom: Geom::Plane { x0: x_s, y0: e - w / 2.0, y1: e + w / 2.0, top: 3.0 } }
+        }
+    }
+}
+
+/// Ground, light and background clutter of an environment, for a path
+/// ending near north `x_end`.
+fn base_scene(indoor: bool, r: &mut ChaCha8Rng, tx: &Textures, x_end: f64) -> Scene {
+    let ground = if indoor {
+        GroundLayer { texture: tx.gravel.clone(), m_per_px: r.random_range(0.003..0.005), origin_ne: [r.random_range(0.0..5.0), r.random_range(0.0..5.0)], z: 0.0 }
+    } else {
+        GroundLayer { texture: tx.grass.clone(), m_per_px: r.random_range(0.004..0.006), origin_ne: [r.random_range(0.0..5.0), r.random_range(0.0..5.0)], z: 0.0 }
+    };
+    let mut s = Scene::new(ground);
+    if indoor {
+        s.lighting = Lighting::directional(r.random_range(0.6..0.8), r.random_range(0.15..0.3), 80f64.to_radians(), r.random_range(0.0..2.0 * PI));
+        s.background = Background::indoor();
+        // The hall's far wall.
+        let d = x_end + r.random_range(7.0..12.0);
+        s.obstacles.push(Obstacle::panel(Vector3::new(d, r.random_range(-2.0..2.0), 0.0), 0.0, 20.0, 4.0, object_surface(r, tx, false)));
+    } else {
+        s.lighting = Lighting::directional(0.35, 0.65, r.random_range(30f64..65.0).to_radians(), r.random_range(0.0..2.0 * PI));
+        s.background = Background::outdoor();
+        for _ in 0..3 {
+            let n = x_end + r.random_range(8.0..20.0);
+            let e = r.random_range(-10.0..10.0);
+            let bark = tile(&tx.gravel, 0.003, [0.75, 0.6, 0.45]);
+            let leaves = tile(&tx.grass, 0.004, [0.55, 0.95, 0.45]);
+            s.obstacles.push(Obstacle::tree(Vector3::new(n, e, 0.0), r.random_range(4.0..7.0), 0.2, r.random_range(1.5..2.5), bark, leaves));
+        }
+    }
+    s
+}
+
+fn camera_config(seed: u64) -> CameraConfig {
+    let mut c = CameraConfig::front_default();
+    c.width = W;
+    c.height = H;
+    c.format = PixelFormat::Gray8;
+    c.frame_rate_hz = FPS;
+    c.seed = seed;
+    c
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scenario {
+    Flight,
+    Hover,
+}
+
+/// The outcome of one approach.
+#[derive(Debug, Clone)]
+struct Encounter {
+    kind: Kind,
+    indoor: bool,
+    scenario: Scenario,
+    speed: f64,
+    /// Surface distance (m) and true time to contact (s) at the first detection.
+    first: Option<(f64, f64)>,
+    /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
+    flagged_before_half_m: bool,
+    very_close_before_end: bool,
+    zone_clears: Option<bool>,
+    frames: usize,
+}
+
+impl Encounter {
+    fn textured(&self) -> bool {
+        self.kind != Kind::Textureless
+    }
+    /// Success as in the module docs.
+    fn success(&self) -> bool {
+        if !self.textured() {
+            return self.flagged_before_half_m;
+        }
+        match (self.scenario, self.first) {
+            (Scenario::Flight, Some((d, _))) => (0.5..=1.2).contains(&d),
+            (Scenario::Hover, Some((_, ttc))) => (0.5..=1.2).contains(&ttc),
+            _ => false,
+        }
+    }
+    fn early(&self) -> bool {
+        match (self.scenario, self.first) {
+            (Scenario::Flight, Some((d, _))) => d > 1.2,
+            (Scenario::Hover, Some((_, t))) => t > 1.2,
+            _ => false,
+        }
+    }
+}
+
+/// Small attitude wobble of a flying multirotor (rad): two sines.
+fn wobble(t: f64, a: [f64; 4]) -> (f64, f64) {
+    (a[0] * (2.0 * PI * a[1] * t).sin(), a[2] * (2.0 * PI * a[3] * t + 1.0).sin())
+}
+
+fn true_box(cam: &CameraIntrinsics, pose: &CameraPose, g: &Geom) -> Option<[f64; 4]> {
+    let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    for q in g.corners() {
+        let p = pose.world_to_camera(&q);
+        if p.z < 0.05 {
+            return None;
+        }
+        let (u, v) = (cam.fx * p.x / p.z + cam.cx, cam.fy * p.y / p.z + cam.cy);
+        b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
+    }
+    Some(b)
+}
+
+/// The widest free zone (Algorithm 8) clears the obstacle's true box.
+fn zone_clears(d: &Detection, truth: Option<[f64; 4]>) -> Option<bool> {
+    let z = d.free_zones?;
+    let b = truth?;
+    let zones = [(z.tau_l, z.left), (z.tau_r, z.right), (z.tau_u, z.up), (z.tau_d, z.down)];
+    let (tau, rect) = zones.iter().copied().max_by(|a, b| a.0.total_cmp(&b.0))?;
+    if tau <= 0.0 {
+        return Some(false);
+    }
+    let ix = (rect.x1.min(b[2]) - rect.x0.max(b[0])).max(0.0);
+    let iy = (rect.y1.min(b[3]) - rect.y0.max(b[1])).max(0.0);
+    let area = (rect.width() * rect.height()).max(1.0);
+    Some(ix * iy / area < 0.1)
+}
+
+struct Worker {
+    tx: Textures,
+    cam: FrontCamera,
+    intr: CameraIntrinsics,
+    buf: Vec<u8>,
+}
+
+impl Worker {
+    fn new(seed: u64) -> Result<Self> {
+        let tx = Textures::load()?;
+        let scene = Arc::new(Scene::new(GroundLayer { texture: tx.grass.clone(), m_per_px: 0.005, origin_ne: [0.0; 2], z: 0.0 }));
+        let cam = FrontCamera::new(&camera_config(seed), scene)?;
+        // The detector gets the intrinsics the way the service does: from the
+        // camera's OpenCV calibration YAML.
+        let intr = intrinsics_from_yaml(&cam.to_opencv_yaml())?;
+        let buf = vec![0u8; cam.frame_len(cam.min_stride())];
+        Ok(Self { tx, cam, intr, buf })
+    }
+
+    fn detector(&self, cfg: ObstacleConfig) -> Result<ObstacleDetector> {
+        Ok(ObstacleDetector::new(self.intr, cfg)?)
+    }
+
+    fn render(&mut self, pose: &CameraPose) -> Result<()> {
+        let stride = self.cam.min_stride();
+        self.cam.render(pose, &mut self.buf, stride)?;
+        Ok(())
+    }
+
+    /// One approach encounter `i`.
+    fn approach(&mut self, i: u64, seed: u64, cfg: ObstacleConfig, keep: Option<&mut Vec<(u64, Vec<u8>, f64)>>) -> Result<Encounter> {
+        let mut r = ChaCha8Rng::seed_from_u64(seed ^ (i.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+        let kind = if i % 10 == 9 { Kind::Textureless } else { Kind::ALL[(i % 5) as usize] };
+        let indoor = (i / 10) % 2 == 0;
+        let scenario = if (i / 20) % 2 == 0 { Scenario::Flight } else { Scenario::Hover };
+        let speed = r.random_range(0.5..2.0);
+        let alt = r.random_range(1.0..1.4);
+        let d0 = r.random_range(2.4..3.0);
+        let placed = make_obstacle(kind, &mut r, &self.tx, d0, alt);
+        let base = base_scene(indoor, &mut r, &self.tx, d0);
+        let wob = [r.random_range(0.002..0.012), r.random_range(0.4..1.5), r.random_range(0.002..0.012), r.random_range(0.4..1.5)];
+        // Flying forward a multirotor pitches nose down.
+        let pitch0 = if scenario == Scenario::Flight { -r.random_range(0.0..4.0f64).to_radians() * speed } else { 0.0 };
+        let mut scene = base.clone();
+        scene.obstacles.push(placed.obstacle.clone());
+        let mut det = self.detector(cfg)?;
+        let mut e = Encounter { kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, zone_clears: None, frames: 0 };
+        let mut keep = keep;
+        let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
+        let mut k = 0u64;
+        loop {
+            let t = k as f64 / FPS;
+            let travelled = speed * t;
+            let (cam_x, shift) = match scenario {
+                Scenario::Flight => (travelled, 0.0),
+                Scenario::Hover => (0.0, travelled),
+            };
+            // Distance from the camera to the (possibly moved) surface.
+            let Some(dist) = placed.geom.distance(cam_x + shift, 0.0, alt) else { break };
+            if dist < END_M {
+                break;
+            }
+            if scenario == Scenario::Hover {
+                let mut s = base.clone();
+                s.obstacles.push(placed.obstacle.translated(Vector3::new(-shift, 0.0, 0.0)));
+                self.cam.set_scene(Arc::new(s));
+            } else if k == 0 {
+                self.cam.set_scene(Arc::new(scene.clone()));
+            }
+            let (dr, dp) = wobble(t, wob);
+            let body = BodyPose::from_euler(Vector3::new(cam_x, 0.0, -alt), dr, pitch0 + dp, 0.0);
+            let pose = self.cam.camera_pose(&body);
+            self.render(&pose)?;
+            let stamp = t0_ns + (t * 1e9).round() as u64;
+            let v_in = match scenario {
+                Scenario::Flight => Some(speed * (pitch0 + dp).cos()),
+                Scenario::Hover => Some(0.0),
+            };
+            if let Some(kv) = keep.as_deref_mut() {
+                kv.push((stamp, self.buf.clone(), v_in.unwrap_or(0.0)));
+            }
+            let d = det.process(&self.buf, W as usize, H as usize, W as usize, stamp, v_in)?;
+            e.frames += 1;
+            if let Some(d) = d {
+                if (d.detected || d.cannot_see) && dist >= 0.5 {
+                    e.flagged_before_half_m = true;
+                }
+                if d.very_close {
+                    e.very_close_before_end = true;
+                }
+                if d.detected && e.first.is_none() {
+                    // Shift the surface distance to the compared-frame midpoint? No:
+                    // the decision is taken now, at this frame's distance.
+                    e.first = Some((dist, dist / speed));
+                    // Adjust the pose for the moved obstacle: in hover the
+                    // camera is still and the obstacle came closer, so the
+                    // true box uses the obstacle's current place.
+                    let g = match placed.geom {
+                        Geom::Plane { x0, y0, y1, top } => Geom::Plane { x0: x0 - shift, y0, y1, top },
+                        Geom::Cylinder { n, e, r, top } => Geom::Cylinder { n: n - shift, e, r, top },
+                        Geom::Tree { n, e, trunk, hc, hh, rc } => Geom::Tree { n: n - shift, e, trunk, hc, hh, rc },
+                    };
+                    if !matches!(kind, Kind::Wall | Kind::Textureless) {
+                        e.zone_clears = zone_clears(&d, true_box(&self.intr, &pose, &g));
+                    }
+                }
+            }
+            k += 1;
+        }
+        Ok(e)
+    }
+
+    /// One 4 s negative segment `i`: the number of alarm onsets and frames.
+    fn negative(&mut self, i: u64, seed: u64, cfg: ObstacleConfig) -> Result<(&'static str, usize, f64)> {
+        let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD ^ (i.wrapping_mul(0x2545_F491_4F6C_DD1D)));
+        let indoor = i % 2 == 0;
+        let what = ["passing_beside", "static_hover", "sideways", "open_forward"][(i / 2 % 4) as usize];
+        let speed = r.random_range(0.5..2.0);
+        let alt = r.random_range(1.0..1.4);
+        let duration = 4.0;
+        let mut scene = base_scene(indoor, &mut r, &self.tx, if what == "open_forward" { speed * duration + 6.0 } else { 6.0 });
+        let kinds = [Kind::Person, Kind::Box, Kind::Pillar, Kind::Tree];
+        match what {
+            "passing_beside" => {
+                // Start 4 m behind, clear the path by ≥ 1 m.
+                for side in [-1.0, 1.0] {
+                    if r.random_bool(0.7) {
+                        let kind = kinds[r.random_range(0..4)];
+                        let x = r.random_range(2.0..speed * duration);
+                        let mut p = make_obstacle(kind, &mut r, &self.tx, x, alt);
+                        let half = match p.geom {
+                            Geom::Plane { y0, y1, .. } => (y1 - y0) / 2.0,
+                            Geom::Cylinder { r, .. } => r,
+                            Geom::Tree { rc, .. } => rc,
+                        };
+                        p.obstacle = p.obstacle.translated(Vector3::new(0.0, side * (half + r.random_range(1.0..2.0)), 0.0));
+                        scene.obstacles.push(p.obstacle);
+                    }
+                }
+            }
+            "static_hover" | "sideways" => {
+                for _ in 0..r.random_range(1..3) {
+                    let kind = kinds[r.random_range(0..4)];
+                    let x = r.random_range(1.2..4.0);
+                    let p = make_obstacle(kind, &mut r, &self.tx, x, alt);
+                    let o = p.obstacle.translated(Vector3::new(0.0, r.random_range(-1.5..1.5), 0.0));
+                    scene.obstacles.push(o);
+                }
+            }
+            _ => {}
+        }
+        self.cam.set_scene(Arc::new(scene));
+        let mut det = self.detector(cfg)?;
+        let wob = [r.random_range(0.002..0.012), r.random_range(0.4..1.5), r.random_range(0.002..0.012), r.random_range(0.4..1.5)];
+        let t0_ns = 5_000_000_000_000_000u64 + i * 100_000_000_000;
+        let (mut alarms, mut was) = (0usize, false);
+        let n = (duration * FPS) as u64;
+        for k in 0..n {
+            let t = k as f64 / FPS;
+            let (pos, v_fwd, pitch0) = match what {
+                "passing_beside" | "open_forward" => (Vector3::new(speed * t, 0.0, -alt), speed, -2f64.to_radians() * speed),
+                "sideways" => (Vector3::new(0.0, speed * t - speed * duration / 2.0, -alt), 0.0, 0.0),
+                _ => (Vector3::new(0.0, 0.0, -alt), 0.0, 0.0),
+            };
+            let (dr, dp) = wobble(t, wob);
+            let roll0 = if what == "sideways" { 2f64.to_radians() * speed } else { 0.0 };
+            let pose = self.cam.camera_pose(&BodyPose::from_euler(pos, roll0 + dr, pitch0 + dp, 0.0));
+            self.render(&pose)?;
+            let stamp = t0_ns + (t * 1e9).round() as u64;
+            if let Some(d) = det.process(&self.buf, W as usize, H as usize, W as usize, stamp, Some(v_fwd))? {
+                if d.detected && !was {
+                    alarms += 1;
+                }
+                was = d.detected;
+            }
+        }
+        Ok((what, alarms, duration))
+    }
+}
+
+fn thread_cpu_ms() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+}
+
+/// Single-threaded per-frame times over recorded frames: (CPU ms, wall ms).
+fn time_frames(w: &Worker, cfg: ObstacleConfig, runs: &[Vec<(u64, Vec<u8>, f64)>]) -> Result<(Vec<f64>, Vec<f64>)> {
+    let (mut cpu, mut wall) = (Vec::new(), Vec::new());
+    for frames in runs {
+        let mut det = w.detector(cfg)?;
+        for (stamp, img, v) in frames {
+            let c0 = thread_cpu_ms();
+            let t0 = std::time::Instant::now();
+            let _ = det.process(img, W as usize, H as usize, W as usize, *stamp, Some(*v))?;
+            wall.push(t0.elapsed().as_secs_f64() * 1e3);
+            cpu.push(thread_cpu_ms() - c0);
+        }
+    }
+    Ok((cpu, wall))
+}
+
+fn pct(a: usize, b: usize) -> f64 {
+    if b == 0 { f64::NAN } else { 100.0 * a as f64 / b as f64 }
+}
+
+pub fn run(o: &Options) -> Result<Value> {
+    opencv::core::set_num_threads(1)?;
+    let cfg = ObstacleConfig::default();
+    let started = std::time::Instant::now();
+
+    // 1. Encounters and negatives, spread over the worker threads.
+    let next = AtomicUsize::new(0);
+    let total = o.encounters + o.negatives;
+    let results: Vec<(Vec<Encounter>, Vec<(&'static str, usize, f64)>)> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..o.threads.max(1))
+            .map(|t| {
+                let next = &next;
+                s.spawn(move || -> Result<_> {
+                    opencv::core::set_num_threads(1)?;
+                    let mut w = Worker::new(o.seed.wrapping_add(t as u64))?;
+                    let (mut enc, mut neg) = (Vec::new(), Vec::new());
+                    loop {
+                        let j = next.fetch_add(1, Ordering::Relaxed);
+                        if j >= total {
+                            break;
+                        }
+                        if j < o.encounters {
+                            enc.push(w.approach(j as u64, o.seed, cfg, None)?);
+                        } else {
+                            neg.push(w.negative((j - o.encounters) as u64, o.seed, cfg)?);
+                        }
+                        if (j + 1) % 100 == 0 {
+                            eprintln!("  {}/{total} runs, {:.0} s", j + 1, started.elapsed().as_secs_f64());
+                        }
+                    }
+                    Ok((enc, neg))
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().map_err(|_| anyhow::anyhow!("worker panicked"))?).collect::<Result<Vec<_>>>()
+    })?;
+    let mut enc: Vec<Encounter> = results.iter().flat_map(|r| r.0.iter().cloned()).collect();
+    enc.sort_by(|a, b| (a.kind, a.indoor, a.scenario == Scenario::Hover).cmp(&(b.kind, b.indoor, b.scenario == Scenario::Hover)));
+    let neg: Vec<_> = results.iter().flat_map(|r| r.1.iter().copied()).collect();
+
+    // 2. Timing, one thread: frames of a few approaches, ROI and whole image.
+    let mut w = Worker::new(o.seed ^ 77)?;
+    let mut runs = Vec::new();
+    for i in [0u64, 1, 2, 3, 4, 10, 11, 12, 13, 14] {
+        let mut frames = Vec::new();
+        w.approach(i, o.seed ^ 0x55, cfg, Some(&mut frames))?;
+        runs.push(frames);
+    }
+    let (cpu_roi, wall_roi) = time_frames(&w, cfg, &runs)?;
+    let whole = ObstacleConfig { roi_fov_deg: 179.0, ..cfg };
+    let (cpu_full, wall_full) = time_frames(&w, whole, &runs)?;
+
+    // 3. Figures.
+    let textured: Vec<&Encounter> = enc.iter().filter(|e| e.textured()).collect();
+    let ok = textured.iter().filter(|e| e.success()).count();
+    let neg_s: f64 = neg.iter().map(|n| n.2).sum();
+    let alarms: usize = neg.iter().map(|n| n.1).sum();
+    let fa10 = alarms as f64 / (neg_s / 600.0);
+    let mut rows = Vec::new();
+    let mut by_type = serde_json::Map::new();
+    for kind in Kind::ALL {
+        let of: Vec<&Encounter> = enc.iter().filter(|e| e.kind == kind).collect();
+        let det = of.iter().filter(|e| e.success()).count();
+        by_type.insert(kind.name().into(), json!({"situated": of.len(), "detected": det, "failed": of.len() - det, "accuracy_pct": pct(det, of.len())}));
+        for indoor in [true, false] {
+            for sc in [Scenario::Flight, Scenario::Hover] {
+                let g: Vec<&Encounter> = of.iter().copied().filter(|e| e.indoor == indoor && e.scenario == sc).collect();
+                if g.is_empty() {
+                    continue;
+                }
+                let d = g.iter().filter(|e| e.success()).count();
+                let early = g.iter().filter(|e| e.early()).count();
+                let firsts: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.0)).collect();
+                let ttcs: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.1)).collect();
+                let zones: Vec<bool> = g.iter().filter_map(|e| e.zone_clears).collect();
+                let clears = zones.iter().filter(|z| **z).count();
+                let vc = g.iter().filter(|e| e.very_close_before_end).count();
+                rows.push(json!({
+                    "type": kind.name(), "environment": if indoor { "indoor" } else { "outdoor" },
+                    "scenario": if sc == Scenario::Flight { "flight" } else { "hover" },
+                    "situated": g.len(), "detected": d, "failed": g.len() - d, "early": early,
+                    "accuracy_pct": pct(d, g.len()),
+                    "first_detection_m_p50": quantile(&firsts, 0.5), "first_detection_m_p10": quantile(&firsts, 0.1), "first_detection_m_p90": quantile(&firsts, 0.9),
+                    "first_detection_ttc_s_p50": quantile(&ttcs, 0.5),
+                    "free_zone_clears": clears, "free_zone_judged": zones.len(),
+                    "very_close_by_0_4m": vc,
+                }));
+            }
+        }
+    }
+    let mut neg_rows = serde_json::Map::new();
+    for what in ["passing_beside", "static_hover", "sideways", "open_forward"] {
+        let g: Vec<_> = neg.iter().filter(|n| n.0 == what).collect();
+        let s: f64 = g.iter().map(|n| n.2).sum();
+        let a: usize = g.iter().map(|n| n.1).sum();
+        neg_rows.insert(what.into(), json!({"segments": g.len(), "seconds": s, "alarms": a, "per_10min": a as f64 / (s / 600.0)}));
+    }
+    let frames: usize = enc.iter().map(|e| e.frames).sum();
+    Ok(json!({
+        "machine": machine(),
+        "encounters": enc.len(),
+        "textured_encounters": textured.len(),
+        "detection_rate_pct": pct(ok, textured.len()),
+        "false_alarms_per_10min": fa10,
+        "negative_minutes": neg_s / 60.0,
+        "false_alarms": alarms,
+        "frame_ms_p50": quantile(&cpu_roi, 0.5),
+        "frame_ms_p99": quantile(&cpu_roi, 0.99),
+        "frame_wall_ms_p50": quantile(&wall_roi, 0.5),
+        "frame_wall_ms_p99": quantile(&wall_roi, 0.99),
+        "frame_ms_full_image_p50": quantile(&cpu_full, 0.5),
+        "frame_ms_full_image_p99": quantile(&cpu_full, 0.99),
+        "frame_wall_ms_full_image_p50": quantile(&wall_full, 0.5),
+        "timed_frames": cpu_roi.len(),
+        "by_type": Value::Object(by_type),
+        "table": rows,
+        "negatives": Value::Object(neg_rows),
+        "approach_frames": frames,
+        "image": format!("{W}x{H} @ {FPS} Hz"),
+        "seed": o.seed,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+    }))
+}
+
+fn machine() -> String {
+    let m = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_default();
+    format!("{} cores, {m}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0))
+}
+
+pub fn print_table(v: &Value) {
+    println!("vnav bench obstacle — {}, {}", v["machine"].as_str().unwrap_or(""), v["image"].as_str().unwrap_or(""));
+    println!(
+        "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8} {:>18} {:>9} {:>6}",
+        "type", "env", "scen.", "situated", "detected", "failed", "early", "acc. %", "first det. m p10/50/90", "zone ok", "vc"
+    );
+    for r in v["table"].as_array().into_iter().flatten() {
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+        let u = |k: &str| r[k].as_u64().unwrap_or(0);
+        println!(
+            "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8.1} {:>6.2}/{:>5.2}/{:>5.2} {:>4}/{:<4} {:>6}",
+            r["type"].as_str().unwrap_or(""),
+            r["environment"].as_str().unwrap_or(""),
+            r["scenario"].as_str().unwrap_or(""),
+            u("situated"),
+            u("detected"),
+            u("failed"),
+            u("early"),
+            f("accuracy_pct"),
+            f("first_detection_m_p10"),
+            f("first_detection_m_p50"),
+            f("first_detection_m_p90"),
+            u("free_zone_clears"),
+            u("free_zone_judged"),
+            u("very_close_by_0_4m"),
+        );
+    }
+    println!("by type:");
+    for (k, t) in v["by_type"].as_object().into_iter().flatten() {
+        println!("  {k:<17} situated {:>4}  detected {:>4}  failed {:>4}  accuracy {:>5.1} %", t["situated"].as_u64().unwrap_or(0), t["detected"].as_u64().unwrap_or(0), t["failed"].as_u64().unwrap_or(0), t["accuracy_pct"].as_f64().unwrap_or(f64::NAN));
+    }
+    println!("negatives:");
+    for (k, n) in v["negatives"].as_object().into_iter().flatten() {
+        println!("  {k:<15} {:>4} segments {:>6.0} s  alarms {:>3}", n["segments"].as_u64().unwrap_or(0), n["seconds"].as_f64().unwrap_or(0.0), n["alarms"].as_u64().unwrap_or(0));
+    }
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact): {:.1} % of {}",
+        f("detection_rate_pct"),
+        v["textured_encounters"]
+    );
+    println!("false alarms: {} in {:.1} min of obstacle-free flight = {:.2} per 10 min", v["false_alarms"], f("negative_minutes"), f("false_alarms_per_10min"));
+    println!(
+        "time per frame (one thread, CPU): ROI p50 {:.1} ms p99 {:.1} ms; whole image p50 {:.1} ms p99 {:.1} ms ({} frames; wall p50 {:.1} / {:.1} ms)",
+        f("frame_ms_p50"),
+        f("frame_ms_p99"),
+        f("frame_ms_full_image_p50"),
+        f("frame_ms_full_image_p99"),
+        v["timed_frames"],
+        f("frame_wall_ms_p50"),
+        f("frame_wall_ms_full_image_p50"),
+    );
+}

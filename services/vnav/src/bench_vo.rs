@@ -1,0 +1,396 @@
+//! `vnav bench vo [--json PATH] [--resolution WxH] [--flights a,b] [--configs a,b] [--out DIR]`:
+//! the seed's flights in lock-step simulation, no bus.
+//!
+//! Per flight: vnav-sim's quadcopter (AR.Drone preset, Appendix A physics,
+//! sensors with their noise) flies the waypoints on the autopilot's
+//! position setpoints (a carrot moving along the polyline at the cruise
+//! speed, with velocity feed-forward: ideal control, the benchmark is about
+//! the VO); the `DownCamera` (AR.Drone-like 64° diagonal, mild barrel lens,
+//! sensor noise and exposure drift) renders a frame from the true pose at
+//! 30 Hz; each configuration's VO estimates from the same frames. ζ comes
+//! from the simulated ultrasonic range at the first frame; the fused
+//! configuration also gets the sonar altitude and the attitude of a
+//! complementary filter on the simulated IMU (`vnav_vo::euroc::AttitudeFilter`,
+//! yaw from the gyro only). Figures: estimate against the true body
+//! position at the frame, in the common world frame (the flights start at
+//! yaw 0 above the origin, which is the VO's world), no alignment.
+//!
+//! Flights (no `deploy/scenarios/*.toml` existed when this was written, so
+//! they are defined here; lengths are those of the seed's flights):
+//! * `rectangle`: 34.8 m × 24 m at 2 m (117.6 m), grass, 2 m/s;
+//! * `square_wave`: 5 teeth of 10 m × 2.49 m at 1.5 m (124.9 m), grass, 2 m/s;
+//! * `random`: seeded random legs at 1-4 m, cut to 132.3 m, grass, 2 m/s;
+//! * `indoor`: free flight 0.8-2.5 m with yaw changes, gravel floor,
+//!   indoor light, 1 m/s.
+//!
+//! Time per frame is `VisualOdometry::process` alone on one core
+//! (`opencv::core::set_num_threads(1)`), the first frame excluded.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use serde_json::{Value, json};
+use vnav_sim::autopilot::{OffboardSetpoint, PositionTarget, YawTarget};
+use vnav_sim::render::{BodyPose, CameraConfig, DownCamera, LightingPreset, LightingSpec, Scene, World};
+use vnav_sim::render::world::GroundSpec;
+use vnav_sim::vehicle::Vehicle;
+use vnav_sim::{Sim, SimConfig};
+use vnav_vo::euroc::{AttitudeFilter, ImuEntry};
+use vnav_vo::metrics::{Alignment, TrajectoryFigures, percentile, trajectory_figures};
+use vnav_vo::{AuxMeasurements, CameraModel, GrayImage, Mode, VisualOdometry};
+
+pub const FLIGHTS: [&str; 4] = ["rectangle", "square_wave", "random", "indoor"];
+pub const CONFIGS: [Mode; 4] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast];
+
+/// A flight: waypoints (NED, m) with a yaw (rad) each, cruise speed, world.
+#[derive(Debug, Clone)]
+pub struct Flight {
+    pub name: &'static str,
+    pub waypoints: Vec<([f64; 3], f64)>,
+    pub speed: f64,
+    pub world: World,
+}
+
+fn ground(texture: &str, m_per_px: f64, indoor: bool) -> World {
+    World {
+        ground: GroundSpec { texture: texture.into(), m_per_px, origin_ne: [0.0, 0.0], z: 0.0 },
+        lighting: LightingSpec { preset: if indoor { LightingPreset::Indoor } else { LightingPreset::Outdoor }, ..Default::default() },
+        background: None,
+        obstacles: Vec::new(),
+    }
+}
+
+pub fn path_length(w: &[([f64; 3], f64)]) -> f64 {
+    w.windows(2).map(|p| (Vector3::from(p[1].0) - Vector3::from(p[0].0)).norm()).sum()
+}
+
+pub fn flight(name: &str) -> Result<Flight> {
+    let outdoor = ground("grass.png", 0.005, false);
+    Ok(match name {
+        "rectangle" => {
+            let z = -2.0;
+            let w = vec![([0.0, 0.0, z], 0.0), ([34.8, 0.0, z], 0.0), ([34.8, 24.0, z], 0.0), ([0.0, 24.0, z], 0.0), ([0.0, 0.0, z], 0.0)];
+            Flight { name: "rectangle", waypoints: w, speed: 2.0, world: outdoor }
+        }
+        "square_wave" => {
+            let z = -1.5;
+            let mut w = vec![([0.0, 0.0, z], 0.0)];
+            let (mut x, mut y) = (0.0, 0.0);
+            for _ in 0..5 {
+                for (dx, dy) in [(10.0, 0.0), (0.0, 2.49), (-10.0, 0.0), (0.0, 2.49)] {
+                    x += dx;
+                    y += dy;
+                    w.push(([x, y, z], 0.0));
+                }
+            }
+            Flight { name: "square_wave", waypoints: w, speed: 2.0, world: outdoor }
+        }
+        "random" => {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1323);
+            let mut w = vec![([0.0, 0.0, -2.0], 0.0)];
+            let target = 132.3;
+            while path_length(&w) < target {
+                let last = w.last().unwrap().0;
+                let heading: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                let len: f64 = rng.random_range(4.0..10.0);
+                // Stay within a 40 m box around the start.
+                let mut p = [last[0] + len * heading.cos(), last[1] + len * heading.sin(), -rng.random_range(1.0..4.0)];
+                p[0] = p[0].clamp(-20.0, 20.0);
+                p[1] = p[1].clamp(-20.0, 20.0);
+                w.push((p, 0.0));
+            }
+            // Cut the last leg so the path is exactly the seed's length.
+            let over = path_length(&w) - target;
+            let n = w.len();
+            let (a, b) = (Vector3::from(w[n - 2].0), Vector3::from(w[n - 1].0));
+            let l = (b - a).norm();
+            w[n - 1].0 = (a + (b - a) * ((l - over) / l)).into();
+            Flight { name: "random", waypoints: w, speed: 2.0, world: outdoor }
+        }
+        "indoor" => {
+            let d = |x: f64| x.to_radians();
+            let w = vec![
+                ([0.0, 0.0, -1.0], 0.0),
+                ([6.0, 0.0, -1.5], 0.0),
+                ([6.0, 5.0, -2.5], d(30.0)),
+                ([1.0, 5.0, -2.0], d(30.0)),
+                ([3.0, 2.0, -0.8], d(-20.0)),
+                ([8.0, 2.5, -1.2], d(-20.0)),
+                ([8.0, -1.0, -1.8], 0.0),
+                ([0.0, 0.0, -1.0], 0.0),
+            ];
+            Flight { name: "indoor", waypoints: w, speed: 1.0, world: ground("gravel.png", 0.004, true) }
+        }
+        _ => bail!("unknown flight `{name}` (rectangle, square_wave, random, indoor)"),
+    })
+}
+
+/// Carrot on the polyline at arc length `s`: position, unit direction, yaw.
+fn carrot(w: &[([f64; 3], f64)], s: f64) -> (Vector3<f64>, Vector3<f64>, f64, bool) {
+    let mut acc = 0.0;
+    for p in w.windows(2) {
+        let (a, b) = (Vector3::from(p[0].0), Vector3::from(p[1].0));
+        let l = (b - a).norm();
+        if l > 1e-9 && s <= acc + l {
+            let f = (s - acc) / l;
+            return (a + (b - a) * f, (b - a) / l, p[0].1 + f * (p[1].1 - p[0].1), false);
+        }
+        acc += l;
+    }
+    let last = w.last().unwrap();
+    (Vector3::from(last.0), Vector3::zeros(), last.1, true)
+}
+
+/// One simulated frame: what the VO gets and the truth.
+pub struct SimFrame {
+    pub stamp_ns: u64,
+    pub pixels: Vec<u8>,
+    pub truth: [f64; 3],
+    pub truth_euler: [f64; 3],
+    pub sonar: Option<f64>,
+    pub imu_attitude: vnav_vo::Euler,
+}
+
+/// Flies `f` and renders the downward camera at 30 Hz and `w`×`h`, handing
+/// each frame with the camera's OpenCV calibration YAML to `on_frame`
+/// (streamed: a flight is thousands of frames). Returns the frame count.
+pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: impl FnMut(&str, &SimFrame) -> Result<()>) -> Result<usize> {
+    let start = f.waypoints[0];
+    let cfg = SimConfig { start_position: start.0, start_yaw: start.1, ..Default::default() };
+    let mut sim = Sim::new(Vehicle::ar_drone(), cfg, 7)?;
+    let scene = Arc::new(Scene::from_world(&f.world, &vnav_sim::render::asset_dir())?);
+    let mut cam_cfg = if ideal_camera { CameraConfig::ideal(w, h, 53.0) } else { CameraConfig { width: w, height: h, ..CameraConfig::down_default() } };
+    cam_cfg.frame_rate_hz = 30.0;
+    let mut cam = DownCamera::new(&cam_cfg, scene)?;
+    let yaml = cam.to_opencv_yaml();
+    let stride = cam.min_stride();
+    let period_ns = 1_000_000_000u64 / 30;
+    let mut filter = AttitudeFilter::default();
+    let mut last_imu = u64::MAX;
+    let mut frames = 0usize;
+    let mut px = vec![0u8; cam.frame_len(stride)];
+    let mut s_along = 0.0;
+    let t_settle = 1_000_000_000u64; // hover 1 s before starting the path
+    let mut done_since: Option<u64> = None;
+    let sp = |p: Vector3<f64>, v: Vector3<f64>, yaw: f64| {
+        OffboardSetpoint::Local(PositionTarget { position: [Some(p.x), Some(p.y), Some(p.z)], velocity: [Some(v.x), Some(v.y), Some(v.z)], yaw: YawTarget::Angle(yaw) })
+    };
+    let p0 = Vector3::from(start.0);
+    let t_now = sim.time_ns();
+    sim.autopilot_mut().set_offboard_setpoint(sp(p0, Vector3::zeros(), start.1), t_now)?;
+    sim.autopilot_mut().enter_offboard(t_now)?;
+    let mut k = 0u64;
+    loop {
+        let t_frame = t_settle + k * period_ns;
+        // Physics at dt up to the frame's instant, setpoints every step.
+        while sim.time_ns() < t_frame {
+            let now = sim.time_ns();
+            let (p, dir, yaw, end) = carrot(&f.waypoints, s_along);
+            let v = if now >= t_settle && !end { dir * f.speed } else { Vector3::zeros() };
+            sim.autopilot_mut().set_offboard_setpoint(sp(p, v, yaw), now)?;
+            sim.step();
+            if sim.time_ns() > t_settle {
+                s_along += f.speed * sim.dt();
+            }
+            let imu = sim.sensors().imu;
+            if imu.stamp_ns != last_imu {
+                last_imu = imu.stamp_ns;
+                filter.update(&ImuEntry { stamp_ns: imu.stamp_ns, gyro: imu.gyro, accel: imu.accel });
+            }
+            if end && done_since.is_none() {
+                done_since = Some(now);
+            }
+        }
+        let truth = sim.truth();
+        let body = BodyPose { position: truth.position, attitude: truth.attitude };
+        cam.render_body(&body, &mut px, stride)?;
+        let frame = SimFrame {
+            stamp_ns: t_frame,
+            pixels: std::mem::take(&mut px),
+            truth: truth.position.into(),
+            truth_euler: truth.euler.into(),
+            sonar: sim.sensors().sonar.range,
+            imu_attitude: filter.euler(),
+        };
+        on_frame(&yaml, &frame)?;
+        px = frame.pixels;
+        frames += 1;
+        k += 1;
+        // Stop 1 s after the carrot reached the end (the vehicle settles).
+        if done_since.is_some_and(|t| sim.time_ns() > t + 1_000_000_000) {
+            break;
+        }
+        if k > 200_000 {
+            bail!("flight {} does not end", f.name);
+        }
+    }
+    Ok(frames)
+}
+
+/// One configuration's VO over a stream of simulated frames.
+pub struct Runner {
+    pub mode: Mode,
+    fuse: bool,
+    vo: VisualOdometry,
+    pub frame_ms: Vec<f64>,
+    pub estimate: Vec<[f64; 3]>,
+    pub truth: Vec<[f64; 3]>,
+    pub not_ok: usize,
+}
+
+impl Runner {
+    pub fn new(mode: Mode, camera: &CameraModel) -> Result<Self> {
+        let cfg = mode.config();
+        let fuse = cfg.fusion.enabled;
+        Ok(Self { mode, fuse, vo: VisualOdometry::new(cfg, camera.clone())?, frame_ms: Vec::new(), estimate: Vec::new(), truth: Vec::new(), not_ok: 0 })
+    }
+
+    pub fn step(&mut self, f: &SimFrame) -> Result<()> {
+        let first = self.estimate.is_empty();
+        // ζ from the sonar on the first frame for every configuration
+        // (Eq. 3.17); later measurements only when fusing.
+        let aux = if self.fuse || first { AuxMeasurements { attitude: self.fuse.then_some(f.imu_attitude), altitude_m: f.sonar } } else { AuxMeasurements::default() };
+        let cam = self.vo.camera();
+        let img = GrayImage::packed(&f.pixels, cam.width as usize, cam.height as usize)?;
+        let t0 = Instant::now();
+        let e = self.vo.process(&img, f.stamp_ns, &aux)?;
+        if !first {
+            self.frame_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        if e.status != vnav_vo::VoStatus::Ok {
+            self.not_ok += 1;
+        }
+        self.estimate.push(e.position_ned);
+        self.truth.push(f.truth);
+        Ok(())
+    }
+
+    pub fn figures(&self) -> Result<TrajectoryFigures> {
+        Ok(trajectory_figures(&self.estimate, &self.truth, Alignment::None)?)
+    }
+}
+
+fn plot(path: &Path, flight: &str, truth: &[[f64; 3]], runs: &[(Mode, Vec<[f64; 3]>)]) -> Result<()> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let all = truth.iter().chain(runs.iter().flat_map(|r| r.1.iter()));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in all {
+        x0 = x0.min(p[1]);
+        x1 = x1.max(p[1]);
+        y0 = y0.min(p[0]);
+        y1 = y1.max(p[0]);
+    }
+    let pad = 0.05 * (x1 - x0).max(y1 - y0).max(1.0);
+    let mut ch = ChartBuilder::on(&root)
+        .caption(format!("{flight}: truth vs VO estimate (north up, east right, m)"), ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(40)
+        .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))?;
+    ch.configure_mesh().x_desc("east (m)").y_desc("north (m)").draw()?;
+    ch.draw_series(LineSeries::new(truth.iter().map(|p| (p[1], p[0])), BLACK.stroke_width(2)))?.label("truth").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], BLACK));
+    let colours = [RED, BLUE, GREEN, MAGENTA, CYAN];
+    for (i, (m, e)) in runs.iter().enumerate() {
+        let c = colours[i % colours.len()];
+        ch.draw_series(LineSeries::new(e.iter().map(|p| (p[1], p[0])), c))?.label(m.name()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
+    }
+    ch.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    root.present()?;
+    Ok(())
+}
+
+pub struct Options {
+    pub json: Option<PathBuf>,
+    pub resolution: (u32, u32),
+    pub flights: Vec<String>,
+    pub configs: Vec<Mode>,
+    pub out: PathBuf,
+}
+
+pub fn parse_resolution(s: &str) -> Result<(u32, u32)> {
+    let (a, b) = s.split_once(['x', 'X']).context("resolution is WxH, e.g. 640x480")?;
+    Ok((a.trim().parse()?, b.trim().parse()?))
+}
+
+pub fn run(o: &Options) -> Result<Value> {
+    opencv::core::set_num_threads(1)?;
+    std::fs::create_dir_all(&o.out)?;
+    let (w, h) = o.resolution;
+    let mut out = serde_json::Map::new();
+    let machine = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_default();
+    println!("vnav bench vo — {w}×{h}, one core, {} cores, {machine}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0));
+    println!("{:<12} {:<9} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>6}", "flight", "config", "dist m", "final m", "final %", "ATE m", "xy m", "z m", "p50 ms", "p99 ms", "notok");
+    for name in &o.flights {
+        let f = flight(name)?;
+        let t0 = Instant::now();
+        let mut runners: Vec<Runner> = Vec::new();
+        let n = simulate(&f, w, h, false, |yaml, frame| {
+            if runners.is_empty() {
+                let camera = CameraModel::from_opencv_yaml(yaml)?;
+                runners = o.configs.iter().map(|&m| Runner::new(m, &camera)).collect::<Result<_>>()?;
+            }
+            runners.iter_mut().try_for_each(|r| r.step(frame))
+        })?;
+        eprintln!("{name}: {n} frames in {:.1} s", t0.elapsed().as_secs_f64());
+        let truth = runners.first().map(|r| r.truth.clone()).unwrap_or_default();
+        let mut per = serde_json::Map::new();
+        let mut runs = Vec::new();
+        for r in runners {
+            let m = r.mode;
+            let fg = r.figures()?;
+            let (p50, p99) = (percentile(&r.frame_ms, 0.5), percentile(&r.frame_ms, 0.99));
+            println!(
+                "{:<12} {:<9} {:>8.1} {:>8.3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.2} {:>8.2} {:>6}",
+                name, m.name(), fg.distance_m, fg.final_error_m, fg.final_error_pct, fg.ate_rmse_m, fg.mean_xy_drift_m, fg.mean_z_drift_m, p50, p99, r.not_ok
+            );
+            per.insert(
+                m.name().into(),
+                json!({
+                    "final_error_pct": fg.final_error_pct, "ate_rmse_m": fg.ate_rmse_m,
+                    "mean_xy_drift_m": fg.mean_xy_drift_m, "mean_z_drift_m": fg.mean_z_drift_m,
+                    "frame_ms_p50": p50, "frame_ms_p99": p99,
+                    "distance_m": fg.distance_m, "final_error_m": fg.final_error_m, "frames": fg.frames,
+                    "not_ok_frames": r.not_ok, "resolution": format!("{w}x{h}"),
+                }),
+            );
+            runs.push((m, r.estimate));
+        }
+        let svg = o.out.join(format!("{name}_{w}x{h}.svg"));
+        plot(&svg, name, &truth, &runs)?;
+        out.insert(name.clone(), Value::Object(per));
+    }
+    let v = Value::Object(out);
+    if let Some(p) = &o.json {
+        std::fs::write(p, serde_json::to_string_pretty(&v)?)?;
+        println!("wrote {}", p.display());
+    }
+    println!("plots in {}", o.out.display());
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flights_have_the_seed_lengths() {
+        for (n, l) in [("rectangle", 117.6), ("square_wave", 124.9), ("random", 132.3)] {
+            let f = flight(n).unwrap();
+            assert!((path_length(&f.waypoints) - l).abs() < 1e-6, "{n}: {}", path_length(&f.waypoints));
+            assert!(f.waypoints.iter().all(|w| -w.0[2] >= 1.0 - 1e-9 && -w.0[2] <= 4.0 + 1e-9), "{n} altitude within 1-4 m");
+        }
+        let i = flight("indoor").unwrap();
+        assert!(i.waypoints.iter().all(|w| -w.0[2] <= 2.5));
+        assert!(flight("loop").is_err());
+        assert_eq!(parse_resolution("320x240").unwrap(), (320, 240));
+    }
+}
