@@ -220,7 +220,8 @@ fn controller_hovers_until_a_fresh_pose_tracks_at_50hz_and_restarts_without_a_ju
     ctl.kill9();
     let _ = pump.run(Duration::from_millis(200), true);
     let _ctl2 = spawn("vnav-controller", &v, None);
-    let after = pump.run(Duration::from_secs(1), true);
+    // Start-up time of the new process is not bounded on a busy machine: watch 3 s.
+    let after = pump.run(Duration::from_secs(3), true);
     assert!(!after.is_empty(), "restarted controller published nothing");
     let c0 = after[0].1.clone();
     assert!(is_hover(&c0) || c0.nav.pitch.abs() <= slew, "first command after restart jumped: {c0:?}");

@@ -313,6 +313,13 @@ impl RawSubscriber {
             .map_err(|e| anyhow::anyhow!("waiting on {}: {e:?}", self.spec.name))
     }
 
+    /// Whether samples are waiting. History handed over by a publisher's
+    /// `update_connections` arrives without a wake-up event, so the event
+    /// loop also looks here on its maintenance tick.
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// Clears pending wake-ups without sleeping.
     pub fn drain_wakeups(&self) {
         let _ = self.listener.try_wait(|_| {});

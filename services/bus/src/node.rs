@@ -282,6 +282,14 @@ impl Node {
                     break;
                 }
             }
+            if due_maintenance {
+                // Samples that came without a wake-up (a state topic's history for a late joiner).
+                for (i, input) in inputs.iter().enumerate() {
+                    if !woken.contains(&i) && input.raw_input().has_samples() {
+                        woken.push(i);
+                    }
+                }
+            }
             for i in woken {
                 if !dispatch(Event::Input(i), &mut self.status, &mut events) {
                     stop = true;
