@@ -2,6 +2,7 @@
 
 mod bus;
 mod camera;
+mod fly;
 mod launch;
 mod link;
 mod obstacle;

@@ -33,7 +33,7 @@ fn record_replay_round_trip_is_identical() {
     let v2 = unique_vehicle("rr2");
     let mut s = cmd("vnav-testpeer", &v2);
     s.args(["sub-pose", "50"]);
-    let mut sub_pose = Proc::spawn(s, "sub-pose");
+    let sub_pose = Proc::spawn(s, "sub-pose");
     sub_pose.expect_ready();
     let mut s = cmd("vnav-testpeer", &v2);
     s.args(["sub-frames", "camera/down/frame", "20"]);

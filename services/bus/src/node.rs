@@ -140,11 +140,11 @@ impl Node {
     /// The service's config: parsed from its TOML file when one is given,
     /// `T::default()` when none is. A file that is given but missing or
     /// malformed is an error naming the file.
+    /// Overrides in `VNAV_CONFIG_SET` (a TOML inline table, see
+    /// [`crate::config::OVERRIDES_ENV`]) are merged over the file.
     pub fn config<T: DeserializeOwned + Default>(&self) -> Result<T> {
-        match &self.config_path {
-            None => Ok(T::default()),
-            Some(p) => crate::config::load_toml(p),
-        }
+        let over = std::env::var(crate::config::OVERRIDES_ENV).ok();
+        crate::config::load_with_overrides(self.config_path.as_deref(), over.as_deref())
     }
 
     pub fn subscribe<M: Message>(&self, topic: &Topic<M>) -> Result<Subscriber<M>> {

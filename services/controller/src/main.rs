@@ -20,6 +20,21 @@
 //! - **Velocity**: `vo/pose` carries body (u, v, w); rotated to NED with the
 //!   pose's attitude (Eq. 3.25-3.27, Z-Y-X). `sim/truth` is NED already.
 //! - **Obstacles** older than `obstacle_timeout_ms` are ignored.
+//! - **Clock** (`step_on`): `tick` (default) steps at `rate_hz` on the wall clock, the
+//!   latest pose held between poses. `pose` steps once per new pose with dt from the poses'
+//!   stamps (the time of the data, not of its arrival) and only falls back to the tick while
+//!   the pose is stale (hover): what a lock-step simulation needs, where simulated time runs
+//!   at any speed against the wall clock, and what makes a recorded stream replay the same
+//!   commands (copper-rs style). `vnav fly --lockstep` sets it.
+//! - **Obstacles on a planned path** (a `planner/path` planned on a map, not a waypoint
+//!   list): the planner enters a detection into its map and replans round it, knowing the
+//!   walls the camera cannot tell apart from free space; the controller's own avoidance
+//!   (Algorithms 7-8) only sees the image and could dodge into a mapped obstacle. So a
+//!   detection brakes and holds (the zero-velocity hold of "very close") for up to
+//!   `replan_wait_ms` of data time; a replanned path (same mission, new path id) then starts
+//!   at once, and detections are left to the planner for `replan_grace_ms` while that path
+//!   goes round. No replan within the wait (the obstacle was already on the map, or the
+//!   planner found no way round): Algorithms 7-8 as on a waypoint list.
 //! - **mission/command**: Pause holds position (the remaining waypoints are
 //!   kept), Resume/Start flies them again, Land lands where it is, Abort
 //!   lands where it is and forgets the mission. A new `planner/path` starts
@@ -46,10 +61,20 @@ enum PoseSource {
     SimTruth,
 }
 
+/// What makes the controller step (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+enum StepOn {
+    #[default]
+    Tick,
+    Pose,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 struct ServiceConfig {
     pose_source: PoseSource,
+    step_on: StepOn,
     /// Command rate (Hz): 50.
     rate_hz: f64,
     /// A pose older than this is stale (ms).
@@ -58,6 +83,10 @@ struct ServiceConfig {
     obstacle_timeout_ms: u64,
     /// Yaw set-point leash around the measured heading (rad).
     yaw_max_lead_rad: f64,
+    /// On a planned path: how long a detection waits for the planner's replan (ms).
+    replan_wait_ms: u64,
+    /// After a replan: detections are the planner's for this long (ms).
+    replan_grace_ms: u64,
     /// The library's configuration (fuzzy ranges, PID gains, avoidance, tolerances).
     controller: ControllerConfig,
 }
@@ -66,10 +95,13 @@ impl Default for ServiceConfig {
     fn default() -> Self {
         Self {
             pose_source: PoseSource::VoPose,
+            step_on: StepOn::Tick,
             rate_hz: 50.0,
             pose_timeout_ms: 200,
             obstacle_timeout_ms: 300,
             yaw_max_lead_rad: 0.5,
+            replan_wait_ms: 2000,
+            replan_grace_ms: 4000,
             controller: ControllerConfig::default(),
         }
     }
@@ -77,6 +109,8 @@ impl Default for ServiceConfig {
 
 struct PoseSample {
     seq: u64,
+    /// Stamp of the data (camera exposure / truth instant).
+    stamp_ns: u64,
     received_ns: u64,
     pose: PoseEstimate,
 }
@@ -119,6 +153,52 @@ fn body_to_ned(v: [f64; 3], roll: f64, pitch: f64, yaw: f64) -> [f64; 3] {
         [-st, sf * ct, cf * ct],
     ];
     [0, 1, 2].map(|i| r[i][0] * v[0] + r[i][1] * v[1] + r[i][2] * v[2])
+}
+
+/// The time of the latest data: the last pose's stamp (simulated time in lock-step), else now.
+fn data_time(poses: &PoseTracker, now: u64) -> u64 {
+    poses.last.as_ref().map_or(now, |p| p.stamp_ns)
+}
+
+/// A command's stamp: the time of the data it was computed from (its pose's stamp when
+/// stepping on poses), else the step's time.
+fn stamp_ns(cfg: &ServiceConfig, fresh: bool, poses: &PoseTracker, now: u64) -> u64 {
+    match (cfg.step_on, fresh, poses.last.as_ref()) {
+        (StepOn::Pose, true, Some(p)) => p.stamp_ns,
+        _ => now,
+    }
+}
+
+/// What the planner is doing about obstacles on a planned path (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+enum Replan {
+    /// Not on a planned path, or nothing detected.
+    #[default]
+    Idle,
+    /// Braked and holding for a replan since this data time.
+    Waiting { since: u64 },
+    /// A replanned path is being flown; detections are the planner's until then.
+    Grace { until: u64 },
+    /// No replan came: the controller's own avoidance until the detections stop.
+    Own,
+}
+
+impl Replan {
+    /// The obstacle the controller acts on at data time `t`, and the next state.
+    fn filter(self, o: Option<ObstacleState>, t: u64, wait_ns: u64) -> (Option<ObstacleState>, Replan) {
+        let detected = o.is_some_and(|o| o.detected);
+        match self {
+            Replan::Grace { until } if t < until => (o.map(|o| ObstacleState { detected: false, very_close: false, ..o }), self),
+            Replan::Waiting { since } if detected && t.saturating_sub(since) > wait_ns => (o, Replan::Own),
+            Replan::Waiting { .. } if detected => (o.map(|o| ObstacleState { very_close: true, ..o }), self),
+            Replan::Own if detected => (o, self),
+            _ if detected => (o.map(|o| ObstacleState { very_close: true, ..o }), Replan::Waiting { since: t }),
+            // Nothing detected: a wait ends (a false alarm), the grace runs out.
+            Replan::Waiting { .. } | Replan::Own => (o, Replan::Idle),
+            Replan::Grace { until } if t >= until => (o, Replan::Idle),
+            _ => (o, self),
+        }
+    }
 }
 
 fn to_obstacle(o: &vnav_schemas::ObstacleState) -> ObstacleState {
@@ -164,15 +244,22 @@ fn main() -> Result<()> {
     let obstacle_timeout = cfg.obstacle_timeout_ms * 1_000_000;
     let mut poses = PoseTracker::default();
     let mut last_obstacle: Option<(u64, ObstacleState)> = None;
+    // The current path was planned on a map (not a waypoint list), its mission and path id.
+    let mut planned: Option<(u64, u64)> = None;
+    let mut replan = Replan::Idle;
     let mut vehicle_yaw: Option<f64> = None;
     let mut yaw = YawIntegrator::new(cfg.yaw_max_lead_rad);
     let mut paused: Option<Vec<Waypoint>> = None;
     let mut last_tick: Option<u64> = None;
+    // Stamp of the pose of the last pose-driven step.
+    let mut last_pose_step: Option<u64> = None;
     let mut seq = 0u64;
 
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     node.run(&[&vo, &truth, &paths, &obstacles, &vehicle, &commands], Some(period), |event, _status| {
         let now = monotonic_ns();
+        let mut pose_arrived = false;
+        let mut tick = false;
         match event {
             Event::Input(0) => {
                 while let Some(p) = vo.recv()? {
@@ -186,7 +273,8 @@ fn main() -> Result<()> {
                         velocity: body_to_ned(p.velocity, r, pi, y),
                         fresh: p.status != VoStatus::Lost,
                     };
-                    poses.push(PoseSample { seq: p.stamp.seq, received_ns: now, pose });
+                    poses.push(PoseSample { seq: p.stamp.seq, stamp_ns: p.stamp.stamp_ns, received_ns: now, pose });
+                    pose_arrived = true;
                 }
             }
             Event::Input(1) => {
@@ -196,11 +284,20 @@ fn main() -> Result<()> {
                     }
                     let a = t.attitude;
                     let pose = PoseEstimate { position: t.position, attitude: [a.roll, a.pitch, a.yaw], velocity: t.velocity, fresh: true };
-                    poses.push(PoseSample { seq: t.stamp.seq, received_ns: now, pose });
+                    poses.push(PoseSample { seq: t.stamp.seq, stamp_ns: t.stamp.stamp_ns, received_ns: now, pose });
+                    pose_arrived = true;
                 }
             }
             Event::Input(2) => {
                 if let Some(p) = paths.latest()? {
+                    let was = planned;
+                    planned = (p.planner != "waypoints").then_some((p.mission_id, p.path_id));
+                    replan = match (was, planned) {
+                        (Some((m, id)), Some((m2, id2))) if m == m2 && id != id2 => {
+                            Replan::Grace { until: data_time(&poses, now) + cfg.replan_grace_ms * 1_000_000 }
+                        }
+                        _ => Replan::Idle,
+                    };
                     tracing::info!("path {} ({}): {} waypoints", p.path_id, p.planner, p.waypoints.len());
                     let wps: Vec<Waypoint> = p.waypoints.iter().map(|w| Waypoint { x: w.x, y: w.y, z: w.z, psi: w.yaw }).collect();
                     paused = None;
@@ -244,11 +341,42 @@ fn main() -> Result<()> {
                     }
                 }
             }
-            Event::Tick => {
-                let dt = last_tick.map_or(1.0 / cfg.rate_hz, |t| (now.saturating_sub(t)) as f64 * 1e-9);
-                last_tick = Some(now);
+            Event::Tick => tick = true,
+            _ => {}
+        }
+        let nominal = 1.0 / cfg.rate_hz;
+        let dt = match cfg.step_on {
+            StepOn::Tick if tick => Some(last_tick.map_or(nominal, |t| (now.saturating_sub(t)) as f64 * 1e-9)),
+            StepOn::Pose if pose_arrived && poses.fresh(now, pose_timeout).is_some() => {
+                let stamp = poses.last.as_ref().map_or(0, |s| s.stamp_ns);
+                let dt = last_pose_step.map_or(nominal, |t| stamp.saturating_sub(t) as f64 * 1e-9);
+                last_pose_step = Some(stamp);
+                // A gap in the poses (VO lost for a while) is not one long step.
+                Some(dt.clamp(1e-3, 0.2))
+            }
+            // Stale pose: hover on the tick.
+            StepOn::Pose if tick && poses.fresh(now, pose_timeout).is_none() => {
+                last_pose_step = None;
+                Some(last_tick.map_or(nominal, |t| (now.saturating_sub(t)) as f64 * 1e-9))
+            }
+            _ => None,
+        };
+        if tick {
+            last_tick = Some(now);
+        }
+        if let Some(dt) = dt {
                 let pose = poses.fresh(now, pose_timeout);
                 let obstacle = last_obstacle.filter(|(t, _)| now.saturating_sub(*t) <= obstacle_timeout).map(|(_, o)| o);
+                let obstacle = if planned.is_some() {
+                    let (o, next) = replan.filter(obstacle, data_time(&poses, now), cfg.replan_wait_ms * 1_000_000);
+                    if next != replan {
+                        tracing::info!("obstacle on the planned path: {next:?}");
+                    }
+                    replan = next;
+                    o
+                } else {
+                    obstacle
+                };
                 let cmd = ctl.step(&ControllerInputs { pose, obstacle, dt });
                 let yaw_sp = match pose {
                     Some(p) => yaw.step(p.attitude[2], cmd.nav.yaw_rate, dt),
@@ -259,14 +387,12 @@ fn main() -> Result<()> {
                 };
                 seq += 1;
                 out.publish(&ControllerCommand {
-                    stamp: Stamp { seq, stamp_ns: now },
+                    stamp: Stamp { seq, stamp_ns: stamp_ns(&cfg, pose.is_some(), &poses, now) },
                     source_seq: poses.last.as_ref().map_or(0, |s| s.seq),
                     nav: Nav { roll: cmd.nav.roll, pitch: cmd.nav.pitch, yaw: yaw_sp, climb_rate: cmd.nav.climb_rate },
                     mode: mode(cmd.mode),
                     waypoint_index: cmd.waypoint_index.map_or(0, |i| i as u32),
                 })?;
-            }
-            _ => {}
         }
         Ok(Flow::Continue)
     })
@@ -280,14 +406,40 @@ mod tests {
     fn a_historic_sample_alone_is_not_fresh() {
         let pose = PoseEstimate { position: [0.0; 3], attitude: [0.0; 3], velocity: [0.0; 3], fresh: true };
         let mut t = PoseTracker::default();
-        t.push(PoseSample { seq: 7, received_ns: 1_000, pose });
+        t.push(PoseSample { seq: 7, stamp_ns: 0, received_ns: 1_000, pose });
         assert!(t.fresh(1_000, 200_000_000).is_none());
-        t.push(PoseSample { seq: 7, received_ns: 2_000, pose });
+        t.push(PoseSample { seq: 7, stamp_ns: 0, received_ns: 2_000, pose });
         assert!(t.fresh(2_000, 200_000_000).is_none());
-        t.push(PoseSample { seq: 8, received_ns: 3_000, pose });
+        t.push(PoseSample { seq: 8, stamp_ns: 0, received_ns: 3_000, pose });
         assert!(t.fresh(3_000, 200_000_000).is_some());
         // Stale after the timeout.
         assert!(t.fresh(3_000 + 200_000_001, 200_000_000).is_none());
+    }
+
+    #[test]
+    fn a_detection_on_a_planned_path_holds_for_the_replan_then_falls_back() {
+        let seen = Some(ObstacleState { detected: true, ..Default::default() });
+        let clear = Some(ObstacleState::default());
+        let ms = 1_000_000u64;
+        // Detected: brake and hold (very close), waiting.
+        let (o, r) = Replan::Idle.filter(seen, 1000 * ms, 2000 * ms);
+        assert!(o.unwrap().very_close);
+        assert_eq!(r, Replan::Waiting { since: 1000 * ms });
+        // Still no replan after the wait: the controller's own avoidance.
+        let (o, r2) = r.filter(seen, 2500 * ms, 2000 * ms);
+        assert!(o.unwrap().very_close);
+        let (o, r3) = r2.filter(seen, 3100 * ms, 2000 * ms);
+        assert!(o.unwrap().detected && !o.unwrap().very_close);
+        assert_eq!(r3, Replan::Own);
+        assert_eq!(r3.filter(clear, 3200 * ms, 2000 * ms).1, Replan::Idle);
+        // A replan's grace: detections are ignored until it runs out.
+        let g = Replan::Grace { until: 5000 * ms };
+        let (o, g2) = g.filter(seen, 4000 * ms, 2000 * ms);
+        assert!(!o.unwrap().detected && g2 == g);
+        assert_eq!(g.filter(clear, 5000 * ms, 2000 * ms).1, Replan::Idle);
+        assert!(matches!(g.filter(seen, 5001 * ms, 2000 * ms).1, Replan::Waiting { .. }));
+        // A false alarm that goes away ends the wait.
+        assert_eq!(Replan::Waiting { since: 0 }.filter(clear, 10 * ms, 2000 * ms).1, Replan::Idle);
     }
 
     #[test]

@@ -25,6 +25,19 @@ pub enum SetpointType {
     Velocity,
 }
 
+/// What clocks the setpoint stream.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SetpointClock {
+    /// `setpoint_hz` on the wall clock, plus one per command as it arrives: a real autopilot.
+    #[default]
+    Wall,
+    /// One setpoint per controller command and none in between: a lock-step simulator,
+    /// whose clock only the commands follow (a wall-clock stream would answer its frames
+    /// with setpoints of older ones).
+    Commands,
+}
+
 /// How `Nav.yaw` is read. The schema documents it as the yaw angle ψ (rad, NED).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -82,6 +95,7 @@ pub struct GatewayConfig {
     /// Setpoint stream rate (≥ 20 Hz: PX4 leaves OFFBOARD below 2 Hz, ArduPilot GUIDED_NOGPS
     /// times out after 1 s; 20 Hz+ keeps the inner loop fed).
     pub setpoint_hz: f64,
+    pub setpoint_clock: SetpointClock,
     /// Clamps applied to every setpoint.
     pub max_tilt_rad: f64,
     pub max_yaw_rate_rad_s: f64,
@@ -166,6 +180,7 @@ impl Default for GatewayConfig {
             setpoint_type: SetpointType::Attitude,
             yaw_input: YawInput::Angle,
             setpoint_hz: 30.0,
+            setpoint_clock: SetpointClock::Wall,
             max_tilt_rad: 0.35,
             max_yaw_rate_rad_s: 1.0,
             max_climb_rate_m_s: 1.0,

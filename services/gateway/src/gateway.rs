@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use crate::autopilot::{self, AutopilotKind, Recognised, WantedMode, flight_mode};
 use crate::codec::DecodeStats;
 use crate::commander::{CommandSpec, Commander, Outcome, Purpose, result_name};
-use crate::config::{AutopilotExpectation, ControllerLand, GatewayConfig, OwnType, SetpointType};
+use crate::config::{AutopilotExpectation, ControllerLand, GatewayConfig, OwnType, SetpointClock, SetpointType};
 use crate::setpoint::{Sent, Shaper, VehicleNow};
 use crate::telemetry::Telemetry;
 use crate::watchdog::{Supervision, Watchdog};
@@ -132,6 +132,7 @@ pub struct Gateway {
     state_seq: u64,
     reported_unsupported: bool,
     reported_mismatch: bool,
+    reported_supervision: Supervision,
 }
 
 fn step_cmd(cmd: MavCmd, params: [f32; 7], what: String) -> Step {
@@ -167,6 +168,7 @@ impl Gateway {
             state_seq: 0,
             reported_unsupported: false,
             reported_mismatch: false,
+            reported_supervision: Supervision::Idle,
         })
     }
 
@@ -429,6 +431,13 @@ impl Gateway {
     /// `controller/command`.
     pub fn on_command(&mut self, now_ns: u64, cmd: &ControllerCommand, out: &mut Output) {
         self.watchdog.command(now_ns);
+        // The time between the commands' data: the shaper's slew limits then hold in the
+        // vehicle's time also when that runs faster than the wall clock (lock-step).
+        let data_dt = self
+            .last_cmd
+            .as_ref()
+            .filter(|p| cmd.stamp.stamp_ns > p.stamp.stamp_ns)
+            .map(|p| ((cmd.stamp.stamp_ns - p.stamp.stamp_ns) as f64 * 1e-9).min(0.2));
         self.last_cmd = Some(cmd.clone());
         if cmd.mode == ControlMode::Land && self.armed() && !matches!(self.phase, Phase::Landing | Phase::Idle) {
             let handover = match self.cfg.controller_land {
@@ -445,8 +454,9 @@ impl Gateway {
                 return;
             }
         }
-        let gap_ok = self.last_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
-        self.stream(now_ns, gap_ok, out);
+        let gap_ok = self.cfg.setpoint_clock == SetpointClock::Commands
+            || self.last_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
+        self.stream(now_ns, gap_ok, data_dt, out);
     }
 
     /// `vo/pose` → VISION_POSITION_ESTIMATE (not while VO is lost: a lost pose would pull the
@@ -747,6 +757,19 @@ impl Gateway {
             self.phase = Phase::Idle;
             self.watchdog.reset();
         }
+        // Say when the stream goes stale and when it is back (once each, while flying).
+        let sup = self.watchdog.state(now_ns);
+        if sup != self.reported_supervision && self.phase == Phase::Flying {
+            match (self.reported_supervision, sup) {
+                (Supervision::Follow, Supervision::Hover) => out.warn(format!(
+                    "no controller command for {} ms: hovering (level, holding altitude)",
+                    self.cfg.stale_ms
+                )),
+                (Supervision::Hover, Supervision::Follow) => out.info("controller commands are back: following"),
+                _ => {}
+            }
+        }
+        self.reported_supervision = sup;
         // Failsafe land: the controller stream started and then stopped for land_after_ms.
         if self.watchdog.state(now_ns) == Supervision::Land
             && self.armed()
@@ -760,7 +783,9 @@ impl Gateway {
             self.watchdog.reset();
             self.start_land(now_ns, out);
         }
-        self.stream(now_ns, false, out);
+        if self.cfg.setpoint_clock == SetpointClock::Wall {
+            self.stream(now_ns, false, None, out);
+        }
     }
 
     fn own_heartbeat(&self) -> MavMessage {
@@ -799,7 +824,8 @@ impl Gateway {
         }
     }
 
-    fn stream(&mut self, now_ns: u64, force: bool, out: &mut Output) {
+    /// `data_dt`: the time since the previous command's data, when a command forces the send.
+    fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) {
         let Some(nav) = self.demand(now_ns) else {
             self.stream_since = None;
             return;
@@ -812,11 +838,12 @@ impl Gateway {
             return;
         }
         let (Some(kind), Some(target)) = (self.kind, self.target) else { return };
-        let dt = self
-            .last_setpoint_ns
-            .map(|t| (now_ns.saturating_sub(t)) as f64 * 1e-9)
-            .unwrap_or(1.0 / self.cfg.setpoint_hz)
-            .min(0.2);
+        let dt = data_dt.filter(|_| force).unwrap_or_else(|| {
+            self.last_setpoint_ns
+                .map(|t| (now_ns.saturating_sub(t)) as f64 * 1e-9)
+                .unwrap_or(1.0 / self.cfg.setpoint_hz)
+                .min(0.2)
+        });
         let now = self.vehicle_now(now_ns);
         let boot_ms = self.time_boot_ms(now_ns);
         let (msg, sent) = self.shaper.setpoint(kind, &nav, &now, dt, boot_ms, target);

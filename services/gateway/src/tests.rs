@@ -312,6 +312,7 @@ fn stale_commands_mean_hover_then_land_at_the_configured_times() {
     assert!((sent.pitch + 0.1).abs() < 1e-9 && (sent.roll - 0.05).abs() < 1e-9, "{sent:?}");
     r.run(100, None, false);
     assert_eq!(r.gw.supervision(r.now), Supervision::Hover);
+    assert!(r.has_report(Level::Warn, "no controller command for 200 ms: hovering"));
     let sent = r.gw.last_sent().unwrap();
     assert_eq!((sent.roll, sent.pitch, sent.climb_rate), (0.0, 0.0, 0.0), "hover is level, ϑ = 0");
     // The stream keeps its rate while hovering (30 Hz over the 250 ms: 7-8 setpoints).
@@ -340,6 +341,7 @@ fn commands_back_within_the_hover_window_resume_following() {
     assert_eq!(r.gw.last_sent().unwrap().pitch, 0.0);
     r.run(100, Some(nav()), false);
     assert!((r.gw.last_sent().unwrap().pitch + 0.1).abs() < 1e-9);
+    assert!(r.has_report(Level::Info, "controller commands are back: following"));
     assert!(r.fake.commands_of(MavCmd::MAV_CMD_NAV_LAND).is_empty());
 }
 
@@ -495,4 +497,19 @@ fn controller_land_can_mean_the_autopilots_land_at_once() {
     r.run(50, None, false);
     assert_eq!(r.fake.commands_of(MavCmd::MAV_CMD_NAV_LAND).len(), 1);
     assert_eq!(r.setpoints.len(), n, "no setpoint after the hand-over");
+}
+
+#[test]
+fn the_commands_clock_sends_one_setpoint_per_command_and_none_between() {
+    use crate::config::SetpointClock;
+    let mut r = flying_px4(GatewayConfig { setpoint_clock: SetpointClock::Commands, ..GatewayConfig::default() });
+    r.setpoints.clear();
+    // Commands at 33 Hz: one setpoint each.
+    r.run(1000, Some(nav()), false);
+    let n = r.setpoints.len();
+    assert!((33..=36).contains(&n), "{n}");
+    // No commands: nothing on the wall clock (the lock-step simulator's time stands still).
+    r.setpoints.clear();
+    r.run(150, None, false);
+    assert_eq!(r.setpoints.len(), 0);
 }

@@ -46,6 +46,12 @@
 //!   something (a consumer that starts late or crashes costs one timeout, not one per frame).
 //!   The autopilot's offboard timeout (0.5 s) runs on simulated time: a gateway must send a
 //!   setpoint per controller command, not on a wall-clock timer, or lock-step outruns it.
+//!   The pseudo-topic `mavlink/setpoint` closes the loop through the autopilot: while it is in
+//!   OFFBOARD, an instant is answered only once a setpoint (SET_ATTITUDE_TARGET /
+//!   SET_POSITION_TARGET_LOCAL_NED) has arrived on MAVLink after its frames went out, so the
+//!   setpoint computed from a frame acts from that instant on, whatever the wall-clock speed:
+//!   camera → VO → controller → gateway → autopilot in one simulated step, deterministically.
+//!   Outside OFFBOARD (on the ground, taking off, landing) it is not waited for.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -63,7 +69,11 @@ use vnav_sim::mav::{MavServer, MavServerConfig};
 use vnav_sim::render::{BodyPose, CameraRenderer, DownCamera, FrontCamera, PixelFormat, Scene};
 use vnav_sim::scenario::{CameraChoice, ClockMode, Scenario};
 use vnav_sim::vehicle::Vehicle;
+use vnav_sim::autopilot::NavMode;
 use vnav_sim::{Sim, TruePose};
+
+/// The lock-step pseudo-topic answered by a MAVLink setpoint (see the module docs).
+const SETPOINT_TOPIC: &str = "mavlink/setpoint";
 
 #[derive(Parser, Debug)]
 #[command(name = "vnav-sim", about = "Quadcopter simulator: MAVLink autopilot, rendered cameras, ground truth")]
@@ -130,6 +140,8 @@ enum Answer {
     Vo(Subscriber<VoPose>),
     Obstacle(Subscriber<ObstacleState>),
     Any(RawSubscriber),
+    /// `mavlink/setpoint`: a setpoint received by the autopilot (counted by the MAVLink server).
+    Setpoint,
 }
 
 struct Consumer {
@@ -412,6 +424,7 @@ fn main() -> Result<()> {
         for w in &scenario.clock.wait_for {
             let topic = w.topic().to_string();
             let answer = match topic.as_str() {
+                SETPOINT_TOPIC => Answer::Setpoint,
                 "vo/pose" => Answer::Vo(node.subscribe(&topics::VO_POSE)?),
                 "obstacle/state" => Answer::Obstacle(node.subscribe(&topics::OBSTACLE_STATE)?),
                 t => {
@@ -450,18 +463,22 @@ fn main() -> Result<()> {
     let timeout = Duration::from_secs_f64(scenario.clock.timeout_s);
     let mut states = vec![ConsumerState::default(); consumers.len()];
     let mut wait: Option<Wait> = None;
-    let inputs: Vec<&dyn vnav_bus::node::Input> = consumers
+    // Bus inputs; index i of an input event is `bus_consumer[i]` in `consumers`.
+    let bus_consumer: Vec<usize> = (0..consumers.len()).filter(|&i| !matches!(consumers[i].answer, Answer::Setpoint)).collect();
+    let inputs: Vec<&dyn vnav_bus::node::Input> = bus_consumer
         .iter()
-        .map(|c| match &c.answer {
+        .map(|&i| match &consumers[i].answer {
             Answer::Vo(x) => x as &dyn vnav_bus::node::Input,
             Answer::Obstacle(x) => x as _,
             Answer::Any(x) => x as _,
+            Answer::Setpoint => unreachable!("not a bus input"),
         })
         .collect();
     let tick = if s.lockstep { Duration::from_millis(1) } else { Duration::from_nanos(dt_ns) };
     let started = Instant::now();
     node.run(&inputs, Some(tick), |event, _status| {
-        if let Event::Input(i) = event {
+        if let Event::Input(k) = event {
+            let i = bus_consumer[k];
             let st = &mut states[i];
             let was_absent = st.absent;
             match &consumers[i].answer {
@@ -482,6 +499,7 @@ fn main() -> Result<()> {
                         st.received += 1;
                     }
                 }
+                Answer::Setpoint => {}
             }
             if was_absent && st.received > 0 {
                 st.absent = false;
@@ -496,12 +514,26 @@ fn main() -> Result<()> {
             r?;
             return Ok(Flow::Continue);
         }
-        // Lock-step: is the last instant answered?
+        // Lock-step: is the last instant answered? Setpoints arrive on MAVLink, not the bus:
+        // serve the link while waiting.
+        s.link.serve_incoming(&mut s.server, &mut s.sim);
+        let setpoints = s.server.stats().setpoints;
+        for (i, c) in consumers.iter().enumerate() {
+            if matches!(c.answer, Answer::Setpoint) {
+                let st = &mut states[i];
+                // While absent, `answered` holds the count when it was given up on.
+                if st.absent && setpoints > st.answered {
+                    st.absent = false;
+                    tracing::info!(topic = %c.topic, "lock-step consumer is back");
+                }
+                st.received = setpoints;
+            }
+        }
         if let Some(w) = &mut wait {
             w.pending.retain(|&(i, rx0)| {
                 let st = &states[i];
                 let answered = match consumers[i].answer {
-                    Answer::Any(_) => st.received > rx0,
+                    Answer::Any(_) | Answer::Setpoint => st.received > rx0,
                     _ => st.answered >= w.seq,
                 };
                 !answered && !st.absent
@@ -513,8 +545,13 @@ fn main() -> Result<()> {
                 let late: Vec<&str> = w.pending.iter().map(|&(i, _)| consumers[i].topic.as_str()).collect();
                 tracing::warn!(seq = w.seq, "lock-step: no answer within {:.1} s from {late:?}; not waiting for them until they publish", timeout.as_secs_f64());
                 for &(i, _) in &w.pending {
-                    states[i].absent = true;
-                    states[i].received = 0;
+                    let st = &mut states[i];
+                    st.absent = true;
+                    if matches!(consumers[i].answer, Answer::Setpoint) {
+                        st.answered = st.received;
+                    } else {
+                        st.received = 0;
+                    }
                 }
             }
             wait = None;
@@ -527,10 +564,12 @@ fn main() -> Result<()> {
                 return Ok(Flow::Stop);
             }
             let Some((seq, shown)) = s.advance_one_instant()? else { continue };
+            let offboard = s.sim.autopilot().nav_mode() == NavMode::Offboard && s.sim.autopilot().is_armed();
             let pending: Vec<(usize, u64)> = consumers
                 .iter()
                 .enumerate()
                 .filter(|(i, c)| !states[*i].absent && c.camera.is_none_or(|cam| shown.contains(&cam)))
+                .filter(|(_, c)| !matches!(c.answer, Answer::Setpoint) || offboard)
                 .map(|(i, _)| (i, states[i].received))
                 .collect();
             if !pending.is_empty() {

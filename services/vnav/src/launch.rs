@@ -44,6 +44,10 @@ pub struct ServiceSpec {
     pub max_restarts: u32,
     #[serde(default)]
     pub env: HashMap<String, String>,
+    /// Overrides of keys of the service's config (merged over `config`), passed as
+    /// `VNAV_CONFIG_SET`: `set = { step_on = "pose" }`.
+    #[serde(default)]
+    pub set: toml::Table,
     /// When this service exits on its own, the launch ends (a mission runner).
     #[serde(default)]
     pub finish: bool,
@@ -132,6 +136,9 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
     if let Some(c) = &spec.config {
         cmd.env("VNAV_CONFIG", base.join(c));
     }
+    if !spec.set.is_empty() {
+        cmd.env(vnav_bus::config::OVERRIDES_ENV, inline_table(&spec.set));
+    }
     let mut child = cmd.spawn().with_context(|| format!("starting {} ({})", spec.name, spec.command))?;
     for stream in [child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), child.stderr.take().map(|s| Box::new(s) as _)]
         .into_iter()
@@ -145,6 +152,11 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
         });
     }
     Ok(child)
+}
+
+/// `{ a = 1, b = { c = "x" } }` without the braces: one line for an environment variable.
+fn inline_table(t: &toml::Table) -> String {
+    t.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
 }
 
 fn describe_exit(status: std::process::ExitStatus) -> String {
@@ -173,13 +185,20 @@ pub fn project_root(deploy_file: &Path) -> PathBuf {
 pub fn launch(path: &Path, duration: Option<Duration>) -> Result<bool> {
     let deploy = DeployFile::load(path)?;
     let root = project_root(path);
-    let vehicle = deploy.deploy.vehicle.clone();
-    let sweeper = vnav_bus::Bus::new("launcher", &vehicle)?;
-    eprintln!("launch: {} ({} services, vehicle {vehicle}) {}", deploy.deploy.name, deploy.services.len(), deploy.deploy.description);
-
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+    run(&deploy, &root, duration, &stop)
+}
+
+/// Runs `deploy` (paths relative to `root`) until `stop` is set, until a `finish` service
+/// exits, or for `duration`; then stops every service. `vnav fly` runs it on a thread of its
+/// own beside the mission it flies.
+pub fn run(deploy: &DeployFile, root: &Path, duration: Option<Duration>, stop: &AtomicBool) -> Result<bool> {
+    let root = root.to_path_buf();
+    let vehicle = deploy.deploy.vehicle.clone();
+    let sweeper = vnav_bus::Bus::new("launcher", &vehicle)?;
+    eprintln!("launch: {} ({} services, vehicle {vehicle}) {}", deploy.deploy.name, deploy.services.len(), deploy.deploy.description);
 
     let mut running = Vec::new();
     for spec in &deploy.services {
@@ -289,5 +308,16 @@ mod tests {
         assert_eq!(d.services[1].restart, Restart::OnFailure);
         assert_eq!(d.services[1].restart_delay_ms, 200);
         assert!(toml::from_str::<DeployFile>("[deploy]\nname='x'\n[[service]]\nname='a'\ncommand='x'\nrestart='sometimes'").is_err());
+    }
+
+    #[test]
+    fn config_overrides_travel_as_one_inline_table() {
+        let d: DeployFile = toml::from_str(
+            "[deploy]\nname = 't'\n[[service]]\nname = 'c'\ncommand = 'x'\nset = { step_on = 'pose', pid = { kp = 2.5 }, list = [1, 2] }\n",
+        )
+        .unwrap();
+        let line = inline_table(&d.services[0].set);
+        let back = vnav_bus::config::parse_overrides(&line).unwrap();
+        assert_eq!(back, d.services[0].set, "{line}");
     }
 }

@@ -10,6 +10,8 @@ mod eval_obstacle;
 mod bench_sim;
 mod calibrate;
 mod bench_control;
+mod bench_mission;
+mod fly;
 mod launch;
 mod plan;
 mod record;
@@ -41,6 +43,28 @@ enum Cmd {
         /// Stop after this many seconds (default: until Ctrl-C or a finishing service ends).
         #[arg(long = "for")]
         for_secs: Option<f64>,
+    },
+    /// Fly a mission end to end in the simulated setup (deploy/missions/<m>.toml) and print
+    /// how it went: distance, final error against the truth, obstacles met and avoided, time.
+    Fly {
+        mission: PathBuf,
+        /// Faster than real time: the simulator waits for VO, controller and gateway each frame.
+        #[arg(long)]
+        lockstep: bool,
+        /// Fly on the simulator's true pose instead of VO (the yardstick).
+        #[arg(long)]
+        truth: bool,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Where flight.svg and summary.json go (default runs/<mission>/).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// UDP port of the simulator ↔ gateway MAVLink link (default: the setup's).
+        #[arg(long)]
+        mavlink_port: Option<u16>,
+        /// The bridge's zenoh listen port (default: the setup's).
+        #[arg(long)]
+        link_port: Option<u16>,
     },
     /// Attach read-only to topics, here or across the link.
     Topic {
@@ -301,6 +325,19 @@ enum BenchCmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// The closed loop end to end: latency camera → setpoint, randomised lock-step missions on
+    /// VO with an unmapped person on each path (real services, real detector).
+    Mission {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value_t = 100)]
+        missions: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Skip the real-time latency flight.
+        #[arg(long)]
+        no_latency: bool,
+    },
     /// Simulator: physics steps per second, render time per frame of both cameras.
     Sim {
         #[arg(long)]
@@ -330,6 +367,14 @@ fn main() -> Result<()> {
             let ok = launch::launch(&deploy, for_secs.map(Duration::from_secs_f64))?;
             if !ok {
                 std::process::exit(1);
+            }
+        }
+        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port } => {
+            // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
+            let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle })?;
+            if !s.success {
+                std::process::exit(2);
             }
         }
         Cmd::Topic { cmd } => match cmd {
@@ -391,6 +436,13 @@ fn main() -> Result<()> {
             plan::print_planner(&r);
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, no_latency } } => {
+            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, no_latency })?;
+            bench_mission::print_table(&v);
+            if let Some(p) = json {
                 println!("wrote {}", p.display());
             }
         }

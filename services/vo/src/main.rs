@@ -25,7 +25,7 @@ fn main() -> Result<()> {
     }
     let vo_cfg = cfg.vo_config()?;
     tracing::info!("mode {}, calibration {} ({}×{}, fx {:.1})", cfg.mode, calib_path.display(), camera.width, camera.height, camera.fx);
-    let mut service = VoService::new(vo_cfg, camera, cfg.altitude)?;
+    let mut service = VoService::new(vo_cfg, camera, cfg.altitude)?.with_min_altitude(cfg.min_altitude_m.unwrap_or(0.3));
 
     let frames = node.subscribe_frames(&topics::CAMERA_DOWN)?;
     let state = node.subscribe(&topics::VEHICLE_STATE)?;

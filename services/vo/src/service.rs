@@ -54,6 +54,10 @@ pub struct ServiceConfig {
     /// services.
     pub opencv_threads: Option<i32>,
     pub altitude: AltitudeSource,
+    /// Altitudes below this (m) count as no measurement: on the ground before take-off the
+    /// barometer reads a few centimetres of noise, and ζ (Eq. 3.17) from there would give the
+    /// whole flight a wrong scale. The estimate starts once the vehicle is this high.
+    pub min_altitude_m: Option<f64>,
     /// Overrides of the mode's preset.
     pub vo: toml::Table,
 }
@@ -99,6 +103,7 @@ pub struct VoService {
     vo: Option<VisualOdometry>,
     aux: AuxMeasurements,
     fuse: bool,
+    min_altitude_m: f64,
     logged_sizes: Vec<(usize, usize)>,
 }
 
@@ -116,13 +121,20 @@ impl VoService {
         let fuse = config.fusion.enabled;
         // Fail now, not at the first frame, on a config the estimator refuses.
         let vo = VisualOdometry::new(config.clone(), calibration.clone())?;
-        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, logged_sizes: Vec::new() })
+        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, min_altitude_m: 0.0, logged_sizes: Vec::new() })
+    }
+
+    /// See [`ServiceConfig::min_altitude_m`].
+    pub fn with_min_altitude(mut self, m: f64) -> Self {
+        self.min_altitude_m = m.max(0.0);
+        self
     }
 
     /// Latest `vehicle/state`: the altitude always (ζ of the first frame,
     /// re-initialisation, fusion), the IMU attitude when fusing.
     pub fn on_state(&mut self, s: &StateSample) {
-        let valid = |a: Option<f64>| a.filter(|a| a.is_finite() && *a > 0.0);
+        let min = self.min_altitude_m;
+        let valid = |a: Option<f64>| a.filter(|a| a.is_finite() && *a > 0.0 && *a >= min);
         self.aux.altitude_m = match self.altitude_source {
             AltitudeSource::Sonar => valid(s.altitude_sonar_m),
             AltitudeSource::Baro => valid(s.altitude_baro_m),
@@ -195,6 +207,18 @@ mod tests {
         s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(-1.0), altitude_baro_m: Some(2.5) });
         assert_eq!(s.aux().altitude_m, None, "invalid sonar, baro not selected");
         assert_eq!(s.aux().attitude, None, "the seed pipeline does not fuse");
+    }
+
+    #[test]
+    fn altitudes_below_the_minimum_are_no_measurement() {
+        let cam = CameraModel::from_hfov(64, 48, 1.0).unwrap();
+        let mut s = VoService::new(VoConfig::seed(), cam, AltitudeSource::Auto).unwrap().with_min_altitude(0.3);
+        let att = Euler::default();
+        // On the ground: sonar below its range, barometer noise of a few cm.
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(0.04) });
+        assert_eq!(s.aux().altitude_m, None);
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(0.45), altitude_baro_m: Some(0.5) });
+        assert_eq!(s.aux().altitude_m, Some(0.45));
     }
 
     #[test]

@@ -1,0 +1,339 @@
+//! What `vnav fly` records of a flight and the summary it prints: pure bookkeeping over the
+//! messages seen (no bus here), so it is tested on hand-made tracks.
+
+use serde::Serialize;
+use vnav_sim::render::world::{ObstacleSpec, ShapeSpec};
+
+/// An obstacle's footprint for the clearance check and the plot (NED metres).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Footprint {
+    /// Centre, half extents along the obstacle's local north and east, yaw (rad).
+    Rect { centre: [f64; 2], half: [f64; 2], yaw: f64, top: f64 },
+    Circle { centre: [f64; 2], radius: f64, top: f64 },
+}
+
+/// Panels and walls are thin: they get this thickness (m).
+const PANEL_THICKNESS: f64 = 0.05;
+
+impl Footprint {
+    pub fn of(o: &ObstacleSpec) -> Footprint {
+        let centre = [o.position[0], o.position[1]];
+        // Heights are above the base (NED: the base's z, normally the ground at 0).
+        let base_alt = -o.position[2];
+        let yaw = o.yaw_deg.to_radians();
+        match &o.shape {
+            ShapeSpec::Panel { width, height } | ShapeSpec::Wall { width, height } | ShapeSpec::TexturelessWall { width, height } => {
+                Footprint::Rect { centre, half: [PANEL_THICKNESS / 2.0, width / 2.0], yaw, top: base_alt + height }
+            }
+            ShapeSpec::Box { length, width, height } => Footprint::Rect { centre, half: [length / 2.0, width / 2.0], yaw, top: base_alt + height },
+            ShapeSpec::Pillar { radius, height } => Footprint::Circle { centre, radius: *radius, top: base_alt + height },
+            // The crown is the wide part; flying under it is not planned for.
+            ShapeSpec::Tree { height, crown_radius, .. } => Footprint::Circle { centre, radius: *crown_radius, top: base_alt + height },
+        }
+    }
+
+    /// Horizontal distance from `p` (north, east) to the footprint (0 inside), or None when
+    /// `altitude` is above the obstacle.
+    pub fn clearance(&self, p: [f64; 2], altitude: f64) -> Option<f64> {
+        match *self {
+            Footprint::Rect { centre, half, yaw, top } => {
+                if altitude > top {
+                    return None;
+                }
+                let (dn, de) = (p[0] - centre[0], p[1] - centre[1]);
+                let (s, c) = yaw.sin_cos();
+                // Into the obstacle's local frame (rotated by yaw about down).
+                let ln = c * dn + s * de;
+                let le = -s * dn + c * de;
+                let qn = (ln.abs() - half[0]).max(0.0);
+                let qe = (le.abs() - half[1]).max(0.0);
+                Some(qn.hypot(qe))
+            }
+            Footprint::Circle { centre, radius, top } => {
+                (altitude <= top).then(|| ((p[0] - centre[0]).hypot(p[1] - centre[1]) - radius).max(0.0))
+            }
+        }
+    }
+
+    /// Outline for the plot: (north, east) points.
+    pub fn outline(&self) -> Vec<[f64; 2]> {
+        match *self {
+            Footprint::Rect { centre, half, yaw, .. } => {
+                let (s, c) = yaw.sin_cos();
+                [[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0], [1.0, 1.0]]
+                    .iter()
+                    .map(|k| {
+                        let (n, e) = (k[0] * half[0], k[1] * half[1]);
+                        [centre[0] + c * n - s * e, centre[1] + s * n + c * e]
+                    })
+                    .collect()
+            }
+            Footprint::Circle { centre, radius, .. } => (0..=24)
+                .map(|i| {
+                    let a = i as f64 / 24.0 * std::f64::consts::TAU;
+                    [centre[0] + radius * a.cos(), centre[1] + radius * a.sin()]
+                })
+                .collect(),
+        }
+    }
+}
+
+/// One sample of a track: time (ns, the data's stamp) and NED position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackPoint {
+    pub t_ns: u64,
+    pub p: [f64; 3],
+}
+
+/// Detections closer together than this are one encounter (s).
+const ENCOUNTER_GAP_S: f64 = 1.5;
+/// An obstacle the UAV passed this close to (m) was met.
+pub const NEAR_M: f64 = 2.0;
+/// Airborne above this altitude (m).
+pub const AIRBORNE_M: f64 = 0.3;
+
+#[derive(Debug, Default)]
+pub struct FlightLog {
+    pub truth: Vec<TrackPoint>,
+    pub vo: Vec<TrackPoint>,
+    /// Every planned path (north, east, down), in order.
+    pub plans: Vec<Vec<[f64; 3]>>,
+    /// Stamps of `obstacle/state` detections.
+    detections: Vec<u64>,
+    /// Controller entered Avoid at these stamps.
+    avoid_starts: Vec<u64>,
+    in_avoid: bool,
+    /// Frames of VO degraded / lost.
+    pub vo_degraded: u64,
+    pub vo_lost: u64,
+    /// Camera exposure → controller command (ms), real time only.
+    pub latencies_ms: Vec<f64>,
+}
+
+impl FlightLog {
+    pub fn truth(&mut self, t_ns: u64, p: [f64; 3]) {
+        self.truth.push(TrackPoint { t_ns, p });
+    }
+    pub fn vo(&mut self, t_ns: u64, p: [f64; 3], degraded: bool, lost: bool) {
+        self.vo_degraded += degraded as u64;
+        self.vo_lost += lost as u64;
+        if !lost {
+            self.vo.push(TrackPoint { t_ns, p });
+        }
+    }
+    pub fn latency(&mut self, ns: u64) {
+        self.latencies_ms.push(ns as f64 * 1e-6);
+    }
+    pub fn plan(&mut self, w: Vec<[f64; 3]>) {
+        self.plans.push(w);
+    }
+    pub fn detection(&mut self, t_ns: u64) {
+        self.detections.push(t_ns);
+    }
+    pub fn controller_mode(&mut self, t_ns: u64, avoiding: bool) {
+        if avoiding && !self.in_avoid {
+            self.avoid_starts.push(t_ns);
+        }
+        self.in_avoid = avoiding;
+    }
+
+    /// Detections grouped into encounters.
+    pub fn encounters(&self) -> usize {
+        let mut n = 0;
+        let mut last: Option<u64> = None;
+        for &t in &self.detections {
+            if last.is_none_or(|l| (t.saturating_sub(l)) as f64 * 1e-9 > ENCOUNTER_GAP_S) {
+                n += 1;
+            }
+            last = Some(t);
+        }
+        n
+    }
+
+    /// The tracks as CSV: `source,t_s,north,east,down` (truth and VO; t from the first sample).
+    pub fn to_csv(&self) -> String {
+        let t0 = self.truth.first().map_or(0, |q| q.t_ns);
+        let mut s = String::from("source,t_s,north,east,down\n");
+        for (name, track) in [("truth", &self.truth), ("vo", &self.vo)] {
+            for q in track.iter() {
+                let t = (q.t_ns as f64 - t0 as f64) * 1e-9;
+                s.push_str(&format!("{name},{t:.3},{:.4},{:.4},{:.4}\n", q.p[0], q.p[1], q.p[2]));
+            }
+        }
+        s
+    }
+
+    /// The airborne part of the truth track.
+    fn airborne(&self) -> Vec<TrackPoint> {
+        let first = self.truth.iter().position(|q| -q.p[2] > AIRBORNE_M);
+        let last = self.truth.iter().rposition(|q| -q.p[2] > AIRBORNE_M);
+        match (first, last) {
+            (Some(a), Some(b)) => self.truth[a..=b].to_vec(),
+            _ => Vec::new(),
+        }
+    }
+
+    pub fn summary(&self, goal: [f64; 2], tolerance: f64, radius: f64, obstacles: &[Footprint], landed: bool) -> Summary {
+        let air = self.airborne();
+        let distance: f64 = air.windows(2).map(|w| dist3(w[0].p, w[1].p)).sum();
+        let flight_s = match (air.first(), air.last()) {
+            (Some(a), Some(b)) => (b.t_ns - a.t_ns) as f64 * 1e-9,
+            _ => 0.0,
+        };
+        let end = self.truth.last().map(|q| q.p);
+        let final_error = end.map(|p| (p[0] - goal[0]).hypot(p[1] - goal[1]));
+        // The VO estimate against the truth at the VO's last sample.
+        let vo_error = self.vo.last().and_then(|v| {
+            let t = self.truth.iter().min_by_key(|q| q.t_ns.abs_diff(v.t_ns))?;
+            Some(((v.p[0] - t.p[0]).hypot(v.p[1] - t.p[1]), (v.p[2] - t.p[2]).abs()))
+        });
+        // Per obstacle: the closest the UAV came (while not above it).
+        let closest: Vec<Option<f64>> = obstacles
+            .iter()
+            .map(|o| air.iter().filter_map(|q| o.clearance([q.p[0], q.p[1]], -q.p[2])).fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.min(c)))))
+            .collect();
+        let min_clearance = closest.iter().flatten().copied().fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.min(c))));
+        let near: Vec<f64> = closest.iter().flatten().copied().filter(|c| *c < NEAR_M).collect();
+        let hit = near.iter().filter(|c| **c < radius).count();
+        let collided = hit > 0;
+        let encounters = self.encounters();
+        let reached = final_error.is_some_and(|e| e <= tolerance);
+        Summary {
+            success: landed && reached && !collided && !air.is_empty(),
+            landed,
+            distance_m: distance,
+            flight_time_s: flight_s,
+            final_error_m: final_error,
+            vo_final_error_xy_m: vo_error.map(|e| e.0),
+            vo_final_error_z_m: vo_error.map(|e| e.1),
+            vo_final_error_pct: vo_error.filter(|_| distance > 0.0).map(|e| 100.0 * e.0 / distance),
+            obstacles_near: near.len(),
+            obstacles_hit: hit,
+            detections: encounters,
+            avoidance_manoeuvres: self.avoid_starts.len(),
+            min_clearance_m: min_clearance,
+            collided,
+            replans: self.plans.len().saturating_sub(1),
+            vo_degraded_frames: self.vo_degraded,
+            vo_lost_frames: self.vo_lost,
+            latency_ms_p50: (!self.latencies_ms.is_empty()).then(|| crate::stats::quantile(&self.latencies_ms, 0.5)),
+            latency_ms_p99: (!self.latencies_ms.is_empty()).then(|| crate::stats::quantile(&self.latencies_ms, 0.99)),
+        }
+    }
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The figures `vnav fly` prints and writes (`--json`).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    pub success: bool,
+    pub landed: bool,
+    pub distance_m: f64,
+    pub flight_time_s: f64,
+    /// Landing point (truth) to the goal, horizontal.
+    pub final_error_m: Option<f64>,
+    /// VO's estimate against the truth at the end.
+    pub vo_final_error_xy_m: Option<f64>,
+    pub vo_final_error_z_m: Option<f64>,
+    pub vo_final_error_pct: Option<f64>,
+    /// Obstacles the UAV passed within [`NEAR_M`] of (met), and of those the ones it touched
+    /// (closer than its radius); met − hit were avoided.
+    pub obstacles_near: usize,
+    pub obstacles_hit: usize,
+    /// Encounters seen by the obstacle detector (detections ≤ 1.5 s apart are one).
+    pub detections: usize,
+    pub avoidance_manoeuvres: usize,
+    /// Closest horizontal approach of the truth to any obstacle below the UAV's altitude.
+    pub min_clearance_m: Option<f64>,
+    pub collided: bool,
+    pub replans: usize,
+    pub vo_degraded_frames: u64,
+    pub vo_lost_frames: u64,
+    /// Camera exposure → controller command on the bus (the gateway sends its setpoint in
+    /// the same loop turn); real-time flights only.
+    pub latency_ms_p50: Option<f64>,
+    pub latency_ms_p99: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn box_at(n: f64, e: f64, yaw_deg: f64) -> Footprint {
+        let o: ObstacleSpec = toml::from_str(&format!("kind = 'box'\nlength = 2.0\nwidth = 1.0\nheight = 2.0\nposition = [{n}, {e}, 0.0]\nyaw_deg = {yaw_deg}\n")).unwrap();
+        Footprint::of(&o)
+    }
+
+    #[test]
+    fn clearance_to_rotated_boxes_and_pillars() {
+        let b = box_at(5.0, 0.0, 0.0);
+        // 2 m along north, 1 m along east: 1.5 m east of the centre is 1 m clear.
+        assert!((b.clearance([5.0, 1.5], 1.0).unwrap() - 1.0).abs() < 1e-12);
+        assert!((b.clearance([7.0, 0.0], 1.0).unwrap() - 1.0).abs() < 1e-12);
+        assert_eq!(b.clearance([5.2, 0.1], 1.0), Some(0.0), "inside");
+        assert_eq!(b.clearance([5.0, 1.5], 2.5), None, "above it");
+        // Turned 90°: the long side now runs east.
+        let r = box_at(5.0, 0.0, 90.0);
+        assert!((r.clearance([5.0, 1.5], 1.0).unwrap() - 0.5).abs() < 1e-9);
+        let o: ObstacleSpec = toml::from_str("kind = 'pillar'\nradius = 0.5\nheight = 3.0\nposition = [0.0, 0.0, 0.0]\n").unwrap();
+        let p = Footprint::of(&o);
+        assert!((p.clearance([3.0, 4.0], 1.0).unwrap() - 4.5).abs() < 1e-12);
+        assert_eq!(p.outline().len(), 25);
+    }
+
+    #[test]
+    fn summary_of_a_straight_flight_past_a_box() {
+        let mut log = FlightLog::default();
+        let s = 1_000_000_000u64;
+        // On the ground, up, 10 m north at 1.5 m, down.
+        log.truth(0, [0.0, 0.0, 0.0]);
+        for i in 0..=10 {
+            log.truth((i + 1) * s, [i as f64, 0.0, -1.5]);
+            log.vo((i + 1) * s, [i as f64 * 1.01, 0.0, -1.5], false, false);
+        }
+        log.truth(12 * s, [10.0, 0.0, 0.0]);
+        log.detection(4 * s);
+        log.detection(4 * s + 100_000_000);
+        log.detection(9 * s);
+        log.controller_mode(4 * s, true);
+        log.controller_mode(5 * s, false);
+        let obstacles = [box_at(5.0, 2.0, 0.0)];
+        let sm = log.summary([10.0, 0.2], 0.5, 0.3, &obstacles, true);
+        assert!(sm.success, "{sm:?}");
+        assert!((sm.distance_m - 10.0).abs() < 1e-9, "the airborne part only");
+        assert!((sm.flight_time_s - 10.0).abs() < 1e-9);
+        assert!((sm.final_error_m.unwrap() - 0.2).abs() < 1e-9);
+        assert!((sm.vo_final_error_xy_m.unwrap() - 0.1).abs() < 1e-9);
+        assert!((sm.vo_final_error_pct.unwrap() - 1.0).abs() < 1e-9);
+        assert_eq!(sm.detections, 2, "two encounters 5 s apart");
+        assert_eq!((sm.obstacles_near, sm.obstacles_hit), (1, 0));
+        assert_eq!(sm.avoidance_manoeuvres, 1);
+        assert!((sm.min_clearance_m.unwrap() - 1.5).abs() < 1e-9);
+        // A box on the path is a collision, and a landing far from the goal a failure.
+        let sm = log.summary([10.0, 0.0], 0.5, 0.3, &[box_at(5.0, 0.0, 0.0)], true);
+        assert!(sm.collided && !sm.success);
+        assert_eq!((sm.obstacles_near, sm.obstacles_hit), (1, 1));
+        assert!(!log.summary([0.0, 0.0], 0.5, 0.3, &[], true).success);
+        assert!(!log.summary([10.0, 0.0], 0.5, 0.3, &[], false).success, "not landed");
+    }
+}
+
+#[cfg(test)]
+mod hall_tests {
+    use super::*;
+
+    #[test]
+    fn the_hall_obstacles_are_where_the_map_says() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/scenarios/hall.toml")).unwrap();
+        let s = vnav_sim::scenario::Scenario::from_toml_str(&text).unwrap();
+        let f: Vec<Footprint> = s.world.obstacles.iter().map(Footprint::of).collect();
+        eprintln!("{f:?}");
+        // The block (north 4.5..8.5, east -4.5..3.5) is 4.5 m north of the take-off point.
+        assert!((f[0].clearance([0.0, 0.0], 1.5).unwrap() - 4.5).abs() < 1e-9);
+        // The person at (6, 5): 2 m east of them is 2 m minus the panel's half thickness... along east its half width.
+        assert!((f[1].clearance([6.0, 7.0], 1.5).unwrap() - 1.7).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,310 @@
+//! `vnav fly deploy/missions/<mission>.toml [--lockstep] [--truth] [--json PATH] [--out DIR]`:
+//! flies a mission end to end in the simulated setup and says how it went.
+//!
+//! It starts the mission's setup (a `vnav launch` deploy file, on a thread of its own, with
+//! the mission's scenario and clock, see [`mission::derive_setup`]), waits until the gateway
+//! sees the autopilot and the VO publishes, sends the mission on `mission/plan` (a map with
+//! start and goal, which the planner plans, or waypoints), waits for the planner's path,
+//! sends `mission/command` Start (the gateway arms, takes off and hands over to the
+//! controller), then watches the flight until the vehicle has landed and disarmed. It prints
+//! a summary (distance, final error against the truth, the VO's error, obstacles met and
+//! avoided, time) and writes `flight.svg` (plan, truth and VO over the map and the world's
+//! obstacles), `flight.csv` (both tracks) and `summary.json` into `runs/<mission>/` (or
+//! `--out`). The exit status is 0
+//! only for a successful flight: landed within the mission's tolerance of the goal with no
+//! contact.
+
+pub mod flight;
+pub mod mission;
+mod plot;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use vnav_bus::Node;
+use vnav_bus::clock::monotonic_ns;
+use vnav_schemas::{ControlMode, MapRef, MissionAction, MissionCommand, MissionPlan, Stamp, VoStatus, Waypoint, topics};
+use vnav_sim::scenario::Scenario;
+
+use crate::launch::{self, DeployFile};
+use flight::{FlightLog, Footprint, Summary};
+use mission::{FlyOptions, MissionSpec};
+
+pub struct Options {
+    pub mission: PathBuf,
+    pub lockstep: bool,
+    pub on_truth: bool,
+    pub json: Option<PathBuf>,
+    pub out: Option<PathBuf>,
+    pub mavlink_port: Option<u16>,
+    pub link_port: Option<u16>,
+    /// The vehicle name (bus domain) instead of the setup's.
+    pub vehicle: Option<String>,
+}
+
+/// Waiting this long (wall) for the services to come up is a failure.
+const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
+const PATH_TIMEOUT: Duration = Duration::from_secs(60);
+const ARM_TIMEOUT: Duration = Duration::from_secs(60);
+
+pub fn run(o: &Options) -> Result<Summary> {
+    let mission = MissionSpec::load(&o.mission)?;
+    let root = launch::project_root(&o.mission);
+    let (s, _) = fly_mission(&mission, &root, o)?;
+    Ok(s)
+}
+
+/// Flies `mission` (paths relative to `root`, or absolute) with `o`'s options (its `mission`
+/// path is not used): the summary and the log.
+pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
+    let mission = mission.clone();
+    let root = root.to_path_buf();
+    let setup_path = root.join(&mission.setup);
+    let deploy = DeployFile::load(&setup_path)?;
+    let deploy = mission::derive_setup(deploy, &mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port })
+        .with_context(|| format!("setup {}", setup_path.display()))?;
+    let scenario_path = root.join(&mission.scenario);
+    let text = std::fs::read_to_string(&scenario_path).with_context(|| format!("cannot read scenario {}", scenario_path.display()))?;
+    let scenario = Scenario::from_toml_str(&text).with_context(|| format!("bad scenario {}", scenario_path.display()))?;
+    let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
+    let map_path = mission.map.as_ref().map(|m| root.join(m));
+    let map = match &map_path {
+        Some(p) => Some(vnav_planner::OccupancyGrid::load(p, 1.0).with_context(|| format!("map {}", p.display()))?),
+        None => None,
+    };
+    let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let mut deploy = deploy;
+    if let Some(v) = &o.vehicle {
+        deploy.deploy.vehicle = v.clone();
+    }
+    let vehicle = deploy.deploy.vehicle.clone();
+    eprintln!(
+        "fly: {} ({}) on {}, {}, setup {}",
+        mission.name,
+        mission.description,
+        if o.on_truth { "the simulator's truth" } else { "VO" },
+        if o.lockstep { "lock-step" } else { "real time" },
+        setup_path.display()
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+    let services_stop = Arc::new(AtomicBool::new(false));
+    let launcher = {
+        let (stop, root) = (services_stop.clone(), root.clone());
+        std::thread::spawn(move || launch::run(&deploy, &root, None, &stop))
+    };
+    let flown = watch(&mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
+    services_stop.store(true, Ordering::Relaxed);
+    let launched = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))?;
+    let (log, landed) = flown?;
+    launched?;
+
+    let s = log.summary(mission.goal_ne(), mission.goal_tolerance_m, mission.vehicle_radius_m, &obstacles, landed);
+    let svg = out_dir.join("flight.svg");
+    let title = format!("{}: plan, truth and VO ({})", mission.name, if o.lockstep { "lock-step" } else { "real time" });
+    plot::write_svg(&svg, &title, &log, &obstacles, map.as_ref(), mission.goal_ne()).with_context(|| format!("writing {}", svg.display()))?;
+    std::fs::write(out_dir.join("flight.csv"), log.to_csv())?;
+    let json = serde_json::to_string_pretty(&s)?;
+    std::fs::write(out_dir.join("summary.json"), &json)?;
+    if let Some(p) = &o.json {
+        std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
+    }
+    print_summary(&mission, &s, &svg);
+    Ok((s, log))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    WaitReady,
+    WaitPath,
+    Flying,
+}
+
+/// Sends the mission and watches it until landed (or a failure). Returns the log and whether
+/// the vehicle landed after flying.
+fn watch(
+    mission: &MissionSpec,
+    map: Option<&Path>,
+    vehicle: &str,
+    stop: &AtomicBool,
+    launcher: &std::thread::JoinHandle<Result<bool>>,
+    lockstep: bool,
+) -> Result<(FlightLog, bool)> {
+    let mut node = Node::with("fly", vehicle, None, 0)?;
+    let truth = node.subscribe(&topics::SIM_TRUTH)?;
+    let vo = node.subscribe(&topics::VO_POSE)?;
+    let paths = node.subscribe(&topics::PLANNER_PATH)?;
+    let obstacle = node.subscribe(&topics::OBSTACLE_STATE)?;
+    let commands = node.subscribe(&topics::CONTROLLER_COMMAND)?;
+    let state = node.subscribe(&topics::VEHICLE_STATE)?;
+    let plan_pub = node.publisher(&topics::MISSION_PLAN)?;
+    let command_pub = node.publisher(&topics::MISSION_COMMAND)?;
+    // Unique enough across runs on one machine, and never 0 (= "no mission").
+    let mission_id = monotonic_ns() | 1;
+
+    let mut log = FlightLog::default();
+    let mut phase = Phase::WaitReady;
+    let started = Instant::now();
+    let mut phase_since = Instant::now();
+    let (mut connected, mut vo_seen) = (false, false);
+    let (mut armed, mut was_armed, mut landed, mut airborne) = (false, false, true, false);
+    let mut mode = ControlMode::Hover;
+    let mut waypoint = 0u32;
+    let mut last_print = Instant::now();
+    let mut landed_since: Option<Instant> = None;
+    // Exposure stamps of recent poses by seq, for the latency exposure → command (real time
+    // only: lock-step stamps are simulated time).
+    let mut exposures = std::collections::VecDeque::<(u64, u64)>::new();
+    let timeout = Duration::from_secs_f64(mission.timeout_s);
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted");
+        }
+        if launcher.is_finished() {
+            bail!("the services stopped before the flight ended (see the log above)");
+        }
+        while let Some(t) = truth.recv()? {
+            log.truth(t.stamp.stamp_ns, t.position);
+            airborne |= -t.position[2] > flight::AIRBORNE_M;
+        }
+        while let Some(p) = vo.recv()? {
+            vo_seen = true;
+            if exposures.len() == 256 {
+                exposures.pop_front();
+            }
+            exposures.push_back((p.stamp.seq, p.stamp.stamp_ns));
+            if phase == Phase::Flying {
+                log.vo(p.stamp.stamp_ns, p.position, p.status == VoStatus::Degraded, p.status == VoStatus::Lost);
+            }
+        }
+        while let Some(p) = paths.recv()? {
+            if p.mission_id == mission_id {
+                log.plan(p.waypoints.iter().map(|w| [w.x, w.y, w.z]).collect());
+                eprintln!("fly: path {} from the planner ({}): {} waypoints, {:.1} m", p.path_id, p.planner, p.waypoints.len(), p.length_m);
+            }
+        }
+        while let Some(s) = obstacle.recv()? {
+            if s.detected && phase == Phase::Flying {
+                log.detection(s.stamp.stamp_ns);
+            }
+        }
+        while let Some(c) = commands.recv()? {
+            let received = monotonic_ns();
+            if !lockstep
+                && phase == Phase::Flying
+                && c.mode != ControlMode::Hover
+                && let Some(&(_, exposed)) = exposures.iter().find(|(seq, _)| *seq == c.source_seq)
+            {
+                log.latency(received.saturating_sub(exposed));
+            }
+            mode = c.mode;
+            waypoint = c.waypoint_index;
+            if phase == Phase::Flying {
+                log.controller_mode(c.stamp.stamp_ns, c.mode == ControlMode::Avoid);
+            }
+        }
+        while let Some(s) = state.recv()? {
+            connected = s.link.connected;
+            armed = s.armed;
+            landed = s.landed;
+        }
+        match phase {
+            Phase::WaitReady => {
+                if connected && vo_seen {
+                    let wp = |p: [f64; 3]| Waypoint { x: p[0], y: p[1], z: p[2], yaw: 0.0 };
+                    let z = -mission.altitude_m;
+                    plan_pub.publish(&MissionPlan {
+                        stamp: Stamp { seq: 1, stamp_ns: monotonic_ns() },
+                        mission_id,
+                        map: map.map(|m| MapRef { yaml_path: m.to_string_lossy().into_owned() }),
+                        start: mission.start.map(|s| wp([s[0], s[1], z])),
+                        goal: mission.goal.map(|g| wp([g[0], g[1], z])),
+                        waypoints: mission.waypoints.iter().map(|w| wp(*w)).collect(),
+                        altitude_m: mission.altitude_m,
+                    })?;
+                    eprintln!("fly: the vehicle is on the link and VO runs: mission {mission_id} sent");
+                    phase = Phase::WaitPath;
+                    phase_since = Instant::now();
+                } else if started.elapsed() > STARTUP_TIMEOUT {
+                    bail!(
+                        "the setup did not come up in {} s: {}",
+                        STARTUP_TIMEOUT.as_secs(),
+                        if !connected { "the gateway sees no autopilot (vehicle/state link)" } else { "no vo/pose from the VO" }
+                    );
+                }
+            }
+            Phase::WaitPath => {
+                if !log.plans.is_empty() {
+                    command_pub.publish(&MissionCommand { stamp: Stamp { seq: 1, stamp_ns: monotonic_ns() }, mission_id, action: MissionAction::Start })?;
+                    eprintln!("fly: start");
+                    phase = Phase::Flying;
+                    phase_since = Instant::now();
+                } else if phase_since.elapsed() > PATH_TIMEOUT {
+                    bail!("no path from the planner within {} s (see the planner's log line above)", PATH_TIMEOUT.as_secs());
+                }
+            }
+            Phase::Flying => {
+                was_armed |= armed;
+                if !was_armed && phase_since.elapsed() > ARM_TIMEOUT {
+                    bail!("the vehicle did not arm within {} s of the start (see the gateway's log above)", ARM_TIMEOUT.as_secs());
+                }
+                // Done: flew, and is on the ground again, disarmed (or landed for 3 s).
+                let down = was_armed && airborne && landed;
+                landed_since = if down { landed_since.or(Some(Instant::now())) } else { None };
+                if down && (!armed || landed_since.is_some_and(|t| t.elapsed() > Duration::from_secs(3))) {
+                    eprintln!("fly: landed");
+                    return Ok((log, true));
+                }
+                if phase_since.elapsed() > timeout {
+                    eprintln!("fly: the mission did not end within {:.0} s: landing", mission.timeout_s);
+                    command_pub.publish(&MissionCommand { stamp: Stamp { seq: 2, stamp_ns: monotonic_ns() }, mission_id, action: MissionAction::Land })?;
+                    std::thread::sleep(Duration::from_secs(2));
+                    return Ok((log, false));
+                }
+            }
+        }
+        if last_print.elapsed() > Duration::from_secs(5) {
+            last_print = Instant::now();
+            let t = log.truth.last().map(|q| q.p).unwrap_or_default();
+            let v = log.vo.last().map(|q| q.p);
+            eprintln!(
+                "fly: {phase:?} {:.0} s: truth ({:.2}, {:.2}, {:.2}), VO {}, {mode:?} waypoint {waypoint}, armed {armed}",
+                started.elapsed().as_secs_f64(),
+                t[0],
+                t[1],
+                t[2],
+                v.map(|v| format!("({:.2}, {:.2}, {:.2})", v[0], v[1], v[2])).unwrap_or_else(|| "-".into())
+            );
+        }
+        // 1 ms in real time: the latency is taken where the commands are received.
+        std::thread::sleep(Duration::from_millis(if lockstep { 5 } else { 1 }));
+    }
+}
+
+fn print_summary(m: &MissionSpec, s: &Summary, svg: &Path) {
+    let f = |v: Option<f64>, unit: &str| v.map(|v| format!("{v:.3} {unit}")).unwrap_or_else(|| "-".into());
+    println!("mission {}: {}", m.name, if s.success { "SUCCESS" } else { "FAILED" });
+    println!("| figure | value |");
+    println!("|---|---|");
+    println!("| landed | {} |", s.landed);
+    println!("| distance flown (truth) | {:.2} m |", s.distance_m);
+    println!("| flight time (simulated) | {:.1} s |", s.flight_time_s);
+    println!("| final error to the goal (truth) | {} (tolerance {} m) |", f(s.final_error_m, "m"), m.goal_tolerance_m);
+    println!("| VO error at the end, xy / z | {} / {} |", f(s.vo_final_error_xy_m, "m"), f(s.vo_final_error_z_m, "m"));
+    println!("| VO error, % of distance | {} |", f(s.vo_final_error_pct, "%"));
+    println!("| obstacles met (< {} m) / hit | {} / {} |", flight::NEAR_M, s.obstacles_near, s.obstacles_hit);
+    println!("| detector encounters / avoidance manoeuvres | {} / {} |", s.detections, s.avoidance_manoeuvres);
+    println!("| closest approach to an obstacle | {} |", f(s.min_clearance_m, "m"));
+    println!("| replans | {} |", s.replans);
+    println!("| VO frames degraded / lost | {} / {} |", s.vo_degraded_frames, s.vo_lost_frames);
+    if let (Some(a), Some(b)) = (s.latency_ms_p50, s.latency_ms_p99) {
+        println!("| latency camera exposure → command, p50 / p99 | {a:.1} / {b:.1} ms |");
+    }
+    println!("plot: {}", svg.display());
+}

@@ -1,0 +1,127 @@
+//! The closed loop (issue 7): `vnav fly` flies a short mission in lock-step on VO alone —
+//! camera → VO → controller → gateway → the simulator's MAVLink autopilot — takes off, follows
+//! the waypoints, lands within tolerance of the goal (against the simulator's truth) and
+//! writes its summary and plot.
+
+use std::net::{TcpListener, UdpSocket};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use vnav_tests::{Proc, cmd, unique_vehicle};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+#[test]
+fn a_lockstep_mission_on_vo_alone_lands_at_the_goal() {
+    let v = unique_vehicle("fly");
+    let out = std::env::temp_dir().join(format!("vnav-fly-{v}"));
+    let mavlink = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let link = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut c = cmd("vnav", &v);
+    // The simulator writes its cameras' calibration under the run dir: not into the repository.
+    c.env("VNAV_RUN_DIR", &out);
+    c.current_dir(repo())
+        .args(["fly", "deploy/missions/hop.toml", "--lockstep", "--out"])
+        .arg(&out)
+        .args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
+    let mut p = Proc::spawn(c, "vnav fly");
+    let status = p.wait_exit(Duration::from_secs(600)).unwrap_or_else(|| panic!("vnav fly did not finish in 10 min: {:?}", p.stderr()));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap_or_else(|e| {
+        panic!("no summary.json ({e}); exit {status:?}; stderr: {:?}", p.stderr())
+    }))
+    .unwrap();
+    let tail: Vec<String> = p.stderr().iter().rev().take(40).cloned().collect();
+    assert!(summary["landed"].as_bool().unwrap(), "{summary}\n{tail:#?}");
+    let err = summary["final_error_m"].as_f64().unwrap();
+    assert!(err <= 0.5, "landed {err:.2} m from the goal: {summary}");
+    // It flew the mission (3 m + 2 m), not a hop on the spot.
+    let d = summary["distance_m"].as_f64().unwrap();
+    assert!((4.5..12.0).contains(&d), "distance {d}: {summary}");
+    assert!(summary["vo_final_error_xy_m"].as_f64().unwrap() < 0.5, "{summary}");
+    assert_eq!(summary["obstacles_hit"].as_u64(), Some(0));
+    assert!(summary["success"].as_bool().unwrap(), "{summary}");
+    assert!(status.success(), "exit {status:?} for a successful flight");
+    let svg = std::fs::read_to_string(out.join("flight.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("VO estimate"), "plot");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The pid in a launcher line `launch: started controller (pid 1234)` /
+/// `launch: restarted controller (pid 1234, …`.
+fn pid_in(line: &str) -> Option<i32> {
+    let rest = &line[line.find("(pid ")? + 5..];
+    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
+#[test]
+fn a_controller_killed_mid_flight_means_hover_then_the_flight_resumes_without_a_jump() {
+    use vnav_bus::Node;
+    use vnav_schemas::{ControlMode, topics};
+
+    let v = unique_vehicle("flk");
+    let out = std::env::temp_dir().join(format!("vnav-fly-{v}"));
+    let mavlink = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let link = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut c = cmd("vnav", &v);
+    c.env("VNAV_RUN_DIR", &out);
+    // Real time: the gateway's 200 ms staleness rule runs on the wall clock.
+    c.current_dir(repo())
+        .args(["fly", "deploy/missions/hop.toml", "--out"])
+        .arg(&out)
+        .args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
+    let mut p = Proc::spawn(c, "vnav fly");
+    let node = Node::with("flykill", &v, None, 0).unwrap();
+    let commands = node.subscribe(&topics::CONTROLLER_COMMAND).unwrap();
+
+    // Wait until the controller is tracking the mission.
+    let t0 = std::time::Instant::now();
+    let mut tracking = 0;
+    while tracking < 30 {
+        assert!(t0.elapsed() < Duration::from_secs(240), "never tracking: {:?}", p.stderr().iter().rev().take(30).collect::<Vec<_>>());
+        while let Some(c) = commands.recv().unwrap() {
+            tracking = if c.mode == ControlMode::Track { tracking + 1 } else { 0 };
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let pid = p.stderr().iter().find(|l| l.contains("launch: started controller")).and_then(|l| pid_in(l)).expect("the controller's pid");
+    let before: Vec<_> = std::iter::from_fn(|| commands.recv().unwrap()).collect();
+    let last = before.last().cloned();
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let killed = std::time::Instant::now();
+
+    // The gateway notices within its 200 ms staleness limit (+ its 10 ms tick and the log's way
+    // through the launcher).
+    assert!(
+        p.wait_stderr(Duration::from_secs(5), "hovering (level, holding altitude)"),
+        "no hover after the kill: {:?}",
+        p.stderr().iter().rev().take(20).collect::<Vec<_>>()
+    );
+    let hover_after = killed.elapsed();
+    assert!(hover_after < Duration::from_millis(600), "hover {hover_after:?} after the kill");
+    assert!(p.wait_stderr(Duration::from_secs(10), "restarted controller"), "the launcher did not restart the controller");
+    assert!(p.wait_stderr(Duration::from_secs(20), "controller commands are back: following"), "commands did not come back");
+
+    // The restarted controller starts from hover and ramps: no jump in the commanded tilt.
+    let mut after = Vec::new();
+    let t1 = std::time::Instant::now();
+    while after.len() < 40 && t1.elapsed() < Duration::from_secs(20) {
+        // The restarted controller counts from 1 again; anything older is the dead one's.
+        after.extend(std::iter::from_fn(|| commands.recv().unwrap()).filter(|c| last.as_ref().is_none_or(|l| c.stamp.seq < l.stamp.seq)));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(after.len() >= 10, "too few commands after the restart: {}", after.len());
+    let first = &after[0];
+    assert!(first.nav.roll.abs() < 0.05 && first.nav.pitch.abs() < 0.05, "first command after restart {first:?} (before the kill: {last:?})");
+    for w in after.windows(2) {
+        let (a, b) = (&w[0].nav, &w[1].nav);
+        assert!((a.roll - b.roll).abs() < 0.08 && (a.pitch - b.pitch).abs() < 0.08, "setpoint jump {a:?} -> {b:?}");
+    }
+
+    // And the mission still completes.
+    let status = p.wait_exit(Duration::from_secs(600)).expect("vnav fly did not finish");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["success"].as_bool().unwrap() && status.success(), "{summary}");
+    let _ = std::fs::remove_dir_all(&out);
+}
