@@ -13,20 +13,29 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-#[test]
-fn a_lockstep_mission_on_vo_alone_lands_at_the_goal() {
-    let v = unique_vehicle("fly");
-    let out = std::env::temp_dir().join(format!("vnav-fly-{v}"));
+fn out_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("vnav-fly-{}", unique_vehicle("out")))
+}
+
+/// `vnav fly deploy/missions/hop.toml` on its own bus domain and ports, output in `out`.
+fn fly_hop(vehicle: &str, out: &std::path::Path, lockstep: bool) -> Proc {
     let mavlink = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let link = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let mut c = cmd("vnav", &v);
+    let mut c = cmd("vnav", vehicle);
     // The simulator writes its cameras' calibration under the run dir: not into the repository.
-    c.env("VNAV_RUN_DIR", &out);
-    c.current_dir(repo())
-        .args(["fly", "deploy/missions/hop.toml", "--lockstep", "--out"])
-        .arg(&out)
-        .args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
-    let mut p = Proc::spawn(c, "vnav fly");
+    c.env("VNAV_RUN_DIR", out);
+    c.current_dir(repo()).args(["fly", "deploy/missions/hop.toml", "--out"]).arg(out);
+    if lockstep {
+        c.arg("--lockstep");
+    }
+    c.args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
+    Proc::spawn(c, "vnav fly")
+}
+
+#[test]
+fn a_lockstep_mission_on_vo_alone_lands_at_the_goal() {
+    let (v, out) = (unique_vehicle("fly"), out_dir());
+    let mut p = fly_hop(&v, &out, true);
     let status = p.wait_exit(Duration::from_secs(600)).unwrap_or_else(|| panic!("vnav fly did not finish in 10 min: {:?}", p.stderr()));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap_or_else(|e| {
         panic!("no summary.json ({e}); exit {status:?}; stderr: {:?}", p.stderr())
@@ -60,18 +69,9 @@ fn a_controller_killed_mid_flight_means_hover_then_the_flight_resumes_without_a_
     use vnav_bus::Node;
     use vnav_schemas::{ControlMode, topics};
 
-    let v = unique_vehicle("flk");
-    let out = std::env::temp_dir().join(format!("vnav-fly-{v}"));
-    let mavlink = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let link = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let mut c = cmd("vnav", &v);
-    c.env("VNAV_RUN_DIR", &out);
+    let (v, out) = (unique_vehicle("flk"), out_dir());
     // Real time: the gateway's 200 ms staleness rule runs on the wall clock.
-    c.current_dir(repo())
-        .args(["fly", "deploy/missions/hop.toml", "--out"])
-        .arg(&out)
-        .args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
-    let mut p = Proc::spawn(c, "vnav fly");
+    let mut p = fly_hop(&v, &out, false);
     let node = Node::with("flykill", &v, None, 0).unwrap();
     let commands = node.subscribe(&topics::CONTROLLER_COMMAND).unwrap();
 
