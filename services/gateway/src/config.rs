@@ -101,6 +101,8 @@ pub struct GatewayConfig {
     pub max_yaw_rate_rad_s: f64,
     pub max_climb_rate_m_s: f64,
     pub max_descent_rate_m_s: f64,
+    /// Ceiling above the take-off point (m): no climb is sent above it.
+    pub max_altitude_m: f64,
     /// No fresh controller command for this long: hover.
     pub stale_ms: u64,
     /// No fresh controller command for this long: land.
@@ -181,6 +183,7 @@ impl Default for GatewayConfig {
             yaw_input: YawInput::Angle,
             setpoint_hz: 30.0,
             setpoint_clock: SetpointClock::Wall,
+            max_altitude_m: 10.0,
             max_tilt_rad: 0.35,
             max_yaw_rate_rad_s: 1.0,
             max_climb_rate_m_s: 1.0,
@@ -228,6 +231,7 @@ impl GatewayConfig {
             (self.max_yaw_rate_rad_s, "max_yaw_rate_rad_s"),
             (self.max_climb_rate_m_s, "max_climb_rate_m_s"),
             (self.max_descent_rate_m_s, "max_descent_rate_m_s"),
+            (self.max_altitude_m, "max_altitude_m"),
             (self.takeoff_altitude_m, "takeoff_altitude_m"),
             (self.ardupilot_pilot_speed_up_m_s, "ardupilot_pilot_speed_up_m_s"),
         ] {

@@ -216,6 +216,7 @@ impl Gateway {
             yaw: self.telemetry.attitude.yaw,
             climb_rate: self.telemetry.climb_rate(now_ns),
             airborne: self.armed() && !self.telemetry.landed(self.armed()),
+            altitude: self.telemetry.altitude(now_ns),
         }
     }
 

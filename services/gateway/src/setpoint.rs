@@ -101,6 +101,8 @@ pub struct VehicleNow {
     /// Measured climb rate (m/s, up), when the autopilot reports a velocity.
     pub climb_rate: Option<f64>,
     pub airborne: bool,
+    /// Altitude above the take-off point (m), when known.
+    pub altitude: Option<f64>,
 }
 
 /// The command as it went out, after the clamps.
@@ -151,7 +153,12 @@ impl Shaper {
         let c = &self.cfg;
         let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
         let (roll, pitch) = clamp_tilt(finite(nav.roll), finite(nav.pitch), c.max_tilt_rad);
-        let climb_rate = clamp_climb(finite(nav.climb_rate), c.max_climb_rate_m_s, c.max_descent_rate_m_s);
+        let mut climb_rate = clamp_climb(finite(nav.climb_rate), c.max_climb_rate_m_s, c.max_descent_rate_m_s);
+        // The ceiling: above it no climb is sent, whatever the controller's estimate says (a
+        // pose estimate stuck low would otherwise climb the vehicle away).
+        if now.altitude.is_some_and(|a| a >= c.max_altitude_m) {
+            climb_rate = climb_rate.min(0.0);
+        }
         let yaw = match c.yaw_input {
             YawInput::Angle => {
                 let target = if nav.yaw.is_finite() { nav.yaw } else { now.yaw };
@@ -317,7 +324,7 @@ mod tests {
     fn px4_thrust_compensates_tilt_and_climb_error() {
         let cfg = GatewayConfig::default();
         let mut s = Shaper::new(&cfg);
-        let now = VehicleNow { yaw: 0.0, climb_rate: Some(0.0), airborne: false };
+        let now = VehicleNow { yaw: 0.0, climb_rate: Some(0.0), airborne: false, altitude: None };
         let (msg, sent) = s.setpoint(AutopilotKind::Px4, &Nav { roll: 0.0, pitch: 0.0, yaw: 0.0, climb_rate: 0.5 }, &now, 0.05, 0, (1, 1));
         // Not airborne: T_h stays 0.5; thrust = 0.5 + 0.15 × 0.5.
         assert!(close(sent.thrust, 0.575, 1e-9), "{sent:?}");
@@ -328,7 +335,7 @@ mod tests {
         let (_, sent) = s.setpoint(AutopilotKind::Px4, &Nav { roll: 0.3, pitch: 0.0, yaw: 0.0, climb_rate: 0.0 }, &now, 0.05, 0, (1, 1));
         assert!(close(sent.thrust, 0.5 / 0.3f64.cos(), 1e-9));
         // Airborne, sinking 0.2 m/s while asked to hold: T_h grows by k_i × 0.2 × dt.
-        let air = VehicleNow { yaw: 0.0, climb_rate: Some(-0.2), airborne: true };
+        let air = VehicleNow { yaw: 0.0, climb_rate: Some(-0.2), airborne: true, altitude: None };
         s.setpoint(AutopilotKind::Px4, &Nav::default(), &air, 0.1, 0, (1, 1));
         assert!(close(s.hover_thrust(), 0.5 + 0.05 * 0.2 * 0.1, 1e-12));
     }
@@ -337,7 +344,7 @@ mod tests {
     fn clamps_climb_and_yaw_rate_commands() {
         let cfg = GatewayConfig { yaw_input: YawInput::Rate, ..GatewayConfig::default() };
         let mut s = Shaper::new(&cfg);
-        let now = VehicleNow { yaw: 0.4, climb_rate: None, airborne: true };
+        let now = VehicleNow { yaw: 0.4, climb_rate: None, airborne: true, altitude: None };
         let (msg, sent) = s.setpoint(
             AutopilotKind::ArduCopter,
             &Nav { roll: 0.0, pitch: 0.0, yaw: 3.0, climb_rate: -5.0 },
@@ -358,11 +365,25 @@ mod tests {
     }
 
     #[test]
+    fn no_climb_above_the_ceiling() {
+        let cfg = GatewayConfig { max_altitude_m: 10.0, ..GatewayConfig::default() };
+        let mut s = Shaper::new(&cfg);
+        let up = Nav { roll: 0.0, pitch: 0.0, yaw: 0.0, climb_rate: 0.8 };
+        let below = VehicleNow { altitude: Some(9.0), airborne: true, ..Default::default() };
+        assert_eq!(s.clamp(&up, &below, 0.05).climb_rate, 0.8);
+        let above = VehicleNow { altitude: Some(10.5), ..below };
+        assert_eq!(s.clamp(&up, &above, 0.05).climb_rate, 0.0);
+        // Descending is still allowed up there.
+        let down = Nav { climb_rate: -0.5, ..up };
+        assert_eq!(s.clamp(&down, &above, 0.05).climb_rate, -0.5);
+    }
+
+    #[test]
     fn velocity_setpoints_rotate_the_lean_into_ned() {
         let cfg = GatewayConfig { setpoint_type: SetpointType::Velocity, ..GatewayConfig::default() };
         let mut s = Shaper::new(&cfg);
         // Heading east (ψ = π/2), nose down 0.1 rad: forward 0.5 m/s = east.
-        let now = VehicleNow { yaw: PI / 2.0, climb_rate: None, airborne: true };
+        let now = VehicleNow { yaw: PI / 2.0, climb_rate: None, airborne: true, altitude: None };
         let (msg, _) = s.setpoint(
             AutopilotKind::Px4,
             &Nav { roll: 0.0, pitch: -0.1, yaw: PI / 2.0, climb_rate: 0.4 },

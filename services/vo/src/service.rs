@@ -170,7 +170,17 @@ impl VoService {
             }
             self.vo = Some(vo);
         }
-        let est = self.vo.as_mut().unwrap().process(frame, stamp_ns, &self.aux)?;
+        let mut est = self.vo.as_mut().unwrap().process(frame, stamp_ns, &self.aux)?;
+        // Fused: a frame that fails the checks keeps the last pose (Algorithm 1), but the
+        // altitude is measured, so it follows the sensor. A held z far from the real altitude
+        // (the camera seeing nothing during a fast climb) would have the controller climb or
+        // sink for as long as the frames fail.
+        if self.fuse
+            && est.status != crate::pipeline::VoStatus::Ok
+            && let Some(a) = self.aux.altitude_m
+        {
+            est.position_ned[2] = -a;
+        }
         Ok((est, note))
     }
 }
