@@ -20,6 +20,11 @@
 //! - **Velocity**: `vo/pose` carries body (u, v, w); rotated to NED with the
 //!   pose's attitude (Eq. 3.25-3.27, Z-Y-X). `sim/truth` is NED already.
 //! - **Obstacles** older than `obstacle_timeout_ms` are ignored.
+//! - **Altitude** (`altitude_source`): `vehicle` (default) flies the altitude on the
+//!   vehicle's own sensor (`vehicle/state`: ultrasonic when in range, else barometer, as the
+//!   seed's altitude loop does on the AR.Drone's ultrasound), when it is fresh, and the pose's
+//!   z otherwise; `pose` flies on the pose's z. A camera that sees nothing for a while (a fast
+//!   climb, darkness) then cannot make the vehicle climb away on a held z.
 //! - **Clock** (`step_on`): `tick` (default) steps at `rate_hz` on the wall clock, the
 //!   latest pose held between poses. `pose` steps once per new pose with dt from the poses'
 //!   stamps (the time of the data, not of its arrival) and only falls back to the tick while
@@ -61,6 +66,15 @@ enum PoseSource {
     SimTruth,
 }
 
+/// Where the altitude comes from (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+enum AltitudeSource {
+    #[default]
+    Vehicle,
+    Pose,
+}
+
 /// What makes the controller step (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -74,6 +88,7 @@ enum StepOn {
 #[serde(default, deny_unknown_fields)]
 struct ServiceConfig {
     pose_source: PoseSource,
+    altitude_source: AltitudeSource,
     step_on: StepOn,
     /// Command rate (Hz): 50.
     rate_hz: f64,
@@ -95,6 +110,7 @@ impl Default for ServiceConfig {
     fn default() -> Self {
         Self {
             pose_source: PoseSource::VoPose,
+            altitude_source: AltitudeSource::Vehicle,
             step_on: StepOn::Tick,
             rate_hz: 50.0,
             pose_timeout_ms: 200,
@@ -248,6 +264,8 @@ fn main() -> Result<()> {
     let mut planned: Option<(u64, u64)> = None;
     let mut replan = Replan::Idle;
     let mut vehicle_yaw: Option<f64> = None;
+    // (receive time, altitude above the take-off point) from vehicle/state.
+    let mut vehicle_altitude: Option<(u64, f64)> = None;
     let mut yaw = YawIntegrator::new(cfg.yaw_max_lead_rad);
     let mut paused: Option<Vec<Waypoint>> = None;
     let mut last_tick: Option<u64> = None;
@@ -312,6 +330,8 @@ fn main() -> Result<()> {
             Event::Input(4) => {
                 if let Some(v) = vehicle.latest()? {
                     vehicle_yaw = Some(v.attitude.yaw);
+                    let sensed = v.altitude_sonar_m.filter(|a| a.is_finite()).or(v.altitude_baro_m.filter(|a| a.is_finite()));
+                    vehicle_altitude = sensed.map(|a| (now, a));
                 }
             }
             Event::Input(5) => {
@@ -365,7 +385,15 @@ fn main() -> Result<()> {
             last_tick = Some(now);
         }
         if let Some(dt) = dt {
-                let pose = poses.fresh(now, pose_timeout);
+                let pose = poses.fresh(now, pose_timeout).map(|mut p| {
+                    if cfg.altitude_source == AltitudeSource::Vehicle
+                        && let Some((t, a)) = vehicle_altitude
+                        && now.saturating_sub(t) <= pose_timeout
+                    {
+                        p.position[2] = -a;
+                    }
+                    p
+                });
                 let obstacle = last_obstacle.filter(|(t, _)| now.saturating_sub(*t) <= obstacle_timeout).map(|(_, o)| o);
                 let obstacle = if planned.is_some() {
                     let (o, next) = replan.filter(obstacle, data_time(&poses, now), cfg.replan_wait_ms * 1_000_000);
