@@ -136,6 +136,17 @@ pub struct AvoidanceConfig {
     pub min_altitude_m: f64,
     /// Give up a side-step that has not converged after this long (s).
     pub timeout_s: f64,
+    /// Largest tilt while braking and side-stepping (rad); the tracking
+    /// limit (`max_tilt`, `pid.max_tilt`) is for comfort, this one for
+    /// stopping short of an obstacle seen 0.9-1.2 m ahead.
+    pub max_tilt_rad: f64,
+    /// Attitude slew limit while braking / side-stepping (rad/s): the
+    /// general one (`slew.attitude_rad_s`) would spend 0.2 s reaching full
+    /// tilt, 0.4 m at 2 m/s.
+    pub slew_attitude_rad_s: f64,
+    /// Velocity loop while braking / side-stepping: velocity error (m/s) →
+    /// acceleration (m/s²); its `limit` is raised to g·tan(max_tilt_rad).
+    pub velocity: PidGains,
 }
 
 impl Default for AvoidanceConfig {
@@ -155,6 +166,9 @@ impl Default for AvoidanceConfig {
             rejoin_ahead_m: 1.0,
             min_altitude_m: 0.5,
             timeout_s: 8.0,
+            max_tilt_rad: 0.5,
+            slew_attitude_rad_s: 10.0,
+            velocity: PidGains { kp: 4.0, ki: 0.3, kd: 0.0, limit: 5.5, i_limit: 1.0 },
         }
     }
 }
@@ -274,6 +288,33 @@ impl Avoidance {
         let m = Manoeuvre { lateral: lat, vertical: vert, target, frame_yaw: yaw, elapsed: 0.0 };
         self.active = Some(m);
         Some(m)
+    }
+
+    /// Algorithm 7 runs every frame while the obstacle is in view: a new
+    /// observation during the side-step moves the offset waypoint further
+    /// out when it shows more of the obstacle (never back in, never to the
+    /// other side, so the manoeuvre cannot dither). The single estimate at
+    /// the first detection uses the assumed range; later ones correct it.
+    pub fn refine(&mut self, o: &ObstacleState, position: [f64; 3]) {
+        let Some(m) = self.active else { return };
+        let (dy, dz) = self.cfg.offsets(o, m.lateral, m.vertical);
+        let (s, c) = m.frame_yaw.sin_cos();
+        let (_, cur_lat) = to_local(position[0] - m.target[0], position[1] - m.target[1], -m.frame_yaw);
+        // Lateral: current position + new offset, compared with the target (both in the frame).
+        let more_lat = match m.lateral {
+            Lateral::Right => (cur_lat + dy).max(0.0),
+            Lateral::Left => (cur_lat + dy).min(0.0),
+            Lateral::None => 0.0,
+        };
+        let up_now = position[2] - m.target[2];
+        let more_up = match m.vertical {
+            Vertical::Up => (dz - up_now).max(0.0),
+            Vertical::Down => (dz - up_now).min(0.0),
+            Vertical::None => 0.0,
+        };
+        if let Some(a) = self.active.as_mut() {
+            a.target = [a.target[0] - s * more_lat, a.target[1] + c * more_lat, a.target[2] - more_up];
+        }
     }
 
     /// Algorithm 8 for one step. `leg` is the original (from, to) leg for the

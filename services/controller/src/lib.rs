@@ -187,6 +187,9 @@ pub struct Controller {
     hover_point: Option<([f64; 3], f64)>,
     last: Nav,
     landed: bool,
+    /// Tilt clamp and attitude slew of the current step: the general ones,
+    /// or the avoidance ones while braking / side-stepping.
+    tilt_now: (f64, f64),
 }
 
 /// Heading-frame (forward, right) of an NED horizontal vector.
@@ -210,16 +213,23 @@ impl Controller {
         pos(cfg.avoidance.assumed_range_m, "avoidance.assumed_range_m")?;
         pos(cfg.avoidance.camera.fx, "avoidance.camera.fx")?;
         pos(cfg.avoidance.camera.fy, "avoidance.camera.fy")?;
+        pos(cfg.avoidance.max_tilt_rad, "avoidance.max_tilt_rad")?;
+        pos(cfg.avoidance.slew_attitude_rad_s, "avoidance.slew_attitude_rad_s")?;
         let fuzzy = FuzzySystems::new(&cfg.fuzzy)?;
         Ok(Self {
             fuzzy,
             pid: CascadedPid::new(cfg.pid),
-            vel_loop: CascadedPid::new(cfg.pid),
             avoid: Avoidance::new(cfg.avoidance),
             follower: None,
             hover_point: None,
             last: Nav::default(),
             landed: false,
+            tilt_now: (cfg.max_tilt, cfg.slew.attitude_rad_s),
+            vel_loop: CascadedPid::new(CascadeConfig {
+                max_tilt: cfg.avoidance.max_tilt_rad,
+                velocity: cfg.avoidance.velocity,
+                ..cfg.pid
+            }),
             cfg,
         })
     }
@@ -241,6 +251,10 @@ impl Controller {
         self.avoid.cancel();
         self.follower = None;
         self.hover_point = None;
+    }
+
+    pub fn avoid_target(&self) -> Option<[f64; 3]> {
+        self.avoid.active().map(|m| m.target)
     }
 
     pub fn follower(&self) -> Option<&WaypointFollower> {
@@ -267,22 +281,26 @@ impl Controller {
         let obstacle = inp.obstacle.unwrap_or_default();
         let fpose = FollowerPose { position: pose.position, yaw };
 
-        if obstacle.very_close {
+        // Avoidance (Algorithms 7-8): a detection starts a side-step, later
+        // frames refine it. "Very close" (Sec. 5.3) hovers, but a side-step
+        // already under way goes on with zero forward speed: stopping the
+        // sideways motion too would leave the UAV parked in front of the
+        // obstacle, still drifting towards it.
+        let tracking = self.follower.as_ref().is_some_and(|f| !f.is_landing());
+        if tracking && obstacle.detected {
+            if self.avoid.active().is_some() {
+                self.avoid.refine(&obstacle, pose.position);
+            } else if let Some(f) = self.follower.as_ref() {
+                let next = f.waypoints()[f.current_index()];
+                if self.avoid.start(&obstacle, pose.position, yaw, &next).is_none() {
+                    let nav = self.hold_velocity([0.0, 0.0], &pose, vel, dt);
+                    return self.finish(nav, Mode::Hover, self.index(), None, dt);
+                }
+            }
+        }
+        if obstacle.very_close && self.avoid.active().is_none() {
             let nav = self.hold_velocity([0.0, 0.0], &pose, vel, dt);
             return self.finish(nav, Mode::Hover, self.index(), None, dt);
-        }
-
-        // Avoidance (Algorithms 7-8).
-        if let Some(f) = self.follower.as_ref()
-            && !f.is_landing()
-            && obstacle.detected
-            && self.avoid.active().is_none()
-        {
-            let next = f.waypoints()[f.current_index()];
-            if self.avoid.start(&obstacle, pose.position, yaw, &next).is_none() {
-                let nav = self.hold_velocity([0.0, 0.0], &pose, vel, dt);
-                return self.finish(nav, Mode::Hover, self.index(), None, dt);
-            }
         }
         if self.avoid.active().is_some() {
             let leg = self.follower.as_ref().and_then(|f| f.current_leg());
@@ -404,6 +422,7 @@ impl Controller {
     /// Velocity hold (heading-frame set-point): stability mode of the fuzzy
     /// controller (Tables 5.4-5.5) for zero, the PID velocity loop otherwise.
     fn hold_velocity(&mut self, v_set: [f64; 2], pose: &PoseEstimate, vel: [f64; 2], dt: f64) -> Nav {
+        self.tilt_now = (self.cfg.avoidance.max_tilt_rad, self.cfg.avoidance.slew_attitude_rad_s);
         let [roll, pitch, _] = pose.attitude;
         let (r, p) = if self.cfg.kind == ControllerKind::Fuzzy && v_set == [0.0, 0.0] {
             (
@@ -418,15 +437,15 @@ impl Controller {
 
     /// Clamp and slew-limit from the previous output.
     fn finish(&mut self, want: Nav, mode: Mode, idx: Option<usize>, dirs: Option<NavDirections>, dt: f64) -> Command {
-        let t = self.cfg.max_tilt;
+        let (t, slew_att) = std::mem::replace(&mut self.tilt_now, (self.cfg.max_tilt, self.cfg.slew.attitude_rad_s));
         let s = self.cfg.slew;
         let lim = |prev: f64, want: f64, rate: f64| {
             let want = if want.is_finite() { want } else { 0.0 };
             prev + (want - prev).clamp(-rate * dt, rate * dt)
         };
         let nav = Nav {
-            roll: lim(self.last.roll, want.roll.clamp(-t, t), s.attitude_rad_s),
-            pitch: lim(self.last.pitch, want.pitch.clamp(-t, t), s.attitude_rad_s),
+            roll: lim(self.last.roll, want.roll.clamp(-t, t), slew_att),
+            pitch: lim(self.last.pitch, want.pitch.clamp(-t, t), slew_att),
             yaw_rate: lim(self.last.yaw_rate, want.yaw_rate, s.yaw_rate_rad_s2),
             climb_rate: lim(self.last.climb_rate, want.climb_rate, s.climb_m_s2),
         };

@@ -296,10 +296,35 @@ pub struct AvoidanceFigures {
     pub not_completed: usize,
     pub controller: String,
     pub speed_range_m_s: [f64; 2],
+    /// Failures per approach-speed band [0.5, 1), [1, 1.5), [1.5, 2] m/s: (encounters, failures).
+    pub by_speed: [(usize, usize); 3],
+    /// Contacts by the controller's mode at the moment of contact: hover, track, avoid.
+    pub contact_modes: [usize; 3],
 }
 
-/// One randomised encounter; returns (contact, completed).
-pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha8Rng, seed: u64) -> Result<(bool, bool)> {
+/// What happened in one encounter (the failure classification of the benchmark).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct EncounterOutcome {
+    pub speed: f64,
+    pub detect_range_m: f64,
+    pub width_m: f64,
+    pub lateral_m: f64,
+    pub pillar: bool,
+    pub contact: bool,
+    pub contact_mode: Option<Mode>,
+    /// Forward distance to the obstacle's face when it was first detected (m).
+    pub first_detection_m: Option<f64>,
+    pub completed: bool,
+}
+
+impl EncounterOutcome {
+    pub fn success(&self) -> bool {
+        !self.contact && self.completed
+    }
+}
+
+/// One randomised encounter.
+pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha8Rng, seed: u64) -> Result<EncounterOutcome> {
     let speed = rng.random_range(0.5..=2.0);
     let heading = rng.random_range(-PI..PI);
     let dist = rng.random_range(5.0..8.0);
@@ -326,7 +351,17 @@ pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha
     let (r_uav, h_uav) = (cfg.avoidance.uav_width_m / 2.0, cfg.avoidance.uav_height_m / 2.0);
     let mut f = Flight::new(cfg, [0.0, 0.0, z], heading, seed)?;
     f.ctl.set_path(wps);
-    let mut contact = false;
+    let mut out = EncounterOutcome {
+        speed,
+        detect_range_m: cam.detect_range_m,
+        width_m: width,
+        lateral_m: lateral,
+        pillar,
+        contact: false,
+        contact_mode: None,
+        first_detection_m: None,
+        completed: false,
+    };
     let mut obstacle = ObstacleState::default();
     let mut k = 0usize;
     let t_max = 60.0;
@@ -335,29 +370,60 @@ pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha
         if k % 6 == 0 {
             let p = f.pose();
             obstacle = cam.observe(&o, p.position, p.attitude[2]);
+            if obstacle.detected && out.first_detection_m.is_none() {
+                let q = o.local([p.position[0], p.position[1]]);
+                out.first_detection_m = Some(-q[0] - o.half[0]);
+            }
         }
         k += 1;
+        let mut contact = false;
         let cmd = f.step(Some(obstacle), |p| {
             if o.distance([p.x, p.y]) < r_uav && p.z - h_uav <= o.z[1] && p.z + h_uav >= o.z[0] {
                 contact = true;
             }
         })?;
         t += CONTROL_DT;
-        if contact || cmd.mode == Mode::Land {
+        if std::env::var("TRACE").is_ok_and(|v| v == seed.to_string()) {
+            let p = f.pose();
+            let q = o.local([p.position[0], p.position[1]]);
+            let (vf, vr) = vnav_controller::waypoint::to_local(p.velocity[0], p.velocity[1], -heading);
+            eprintln!("t {t:.2} face {:.3} lat {:.3} v {vf:.2} {vr:.2} roll {:.3} pitch {:.3} cmd r {:.3} p {:.3} {:?} det {} vc {} zones {:.0} {:.0} tgt {:?}", -q[0] - o.half[0], q[1], p.attitude[0], p.attitude[1], cmd.nav.roll, cmd.nav.pitch, cmd.mode, obstacle.detected, obstacle.very_close, obstacle.zones.left, obstacle.zones.right, f.ctl.avoid_target());
+        }
+        if contact {
+            out.contact = true;
+            out.contact_mode = Some(cmd.mode);
+            break;
+        }
+        if cmd.mode == Mode::Land {
             break;
         }
     }
-    let done = f.ctl.follower().is_some_and(|fl| fl.is_landing());
-    Ok((contact, done))
+    out.completed = f.ctl.follower().is_some_and(|fl| fl.is_landing());
+    Ok(out)
 }
 
 pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, seed: u64) -> Result<AvoidanceFigures> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut contacts, mut incomplete) = (0, 0);
+    let mut by_speed = [(0usize, 0usize); 3];
+    let mut contact_modes = [0usize; 3];
+    let verbose = std::env::var_os("VNAV_AVOID_FAILURES").is_some();
     for i in 0..n {
-        let (c, done) = encounter(base, kind, &mut rng, seed + i as u64)?;
-        contacts += c as usize;
-        incomplete += (!c && !done) as usize;
+        let e = encounter(base, kind, &mut rng, seed + i as u64)?;
+        contacts += e.contact as usize;
+        incomplete += (!e.contact && !e.completed) as usize;
+        let band = (((e.speed - 0.5) / 0.5) as usize).min(2);
+        by_speed[band].0 += 1;
+        by_speed[band].1 += (!e.success()) as usize;
+        match e.contact_mode {
+            Some(Mode::Hover) => contact_modes[0] += 1,
+            Some(Mode::Track) => contact_modes[1] += 1,
+            Some(Mode::Avoid) => contact_modes[2] += 1,
+            _ => {}
+        }
+        if verbose && !e.success() {
+            eprintln!("{i}: {e:?}");
+        }
     }
     Ok(AvoidanceFigures {
         encounters: n,
@@ -366,6 +432,8 @@ pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, 
         not_completed: incomplete,
         controller: format!("{kind:?}").to_lowercase(),
         speed_range_m_s: [0.5, 2.0],
+        by_speed,
+        contact_modes,
     })
 }
 
@@ -420,6 +488,11 @@ pub fn print_table(machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigu
     println!(
         "avoidance: {} encounters at {:.1}-{:.1} m/s ({}), success {:.2} % ({} contacts, {} not finished; target >= 99.5 %)",
         a.encounters, a.speed_range_m_s[0], a.speed_range_m_s[1], a.controller, a.success_pct, a.contacts, a.not_completed
+    );
+    let b = |i: usize| format!("{}/{}", a.by_speed[i].1, a.by_speed[i].0);
+    println!(
+        "  failures by speed: 0.5-1 m/s {}, 1-1.5 m/s {}, 1.5-2 m/s {}; contacts while hover {}, track {}, avoid {}",
+        b(0), b(1), b(2), a.contact_modes[0], a.contact_modes[1], a.contact_modes[2]
     );
 }
 
