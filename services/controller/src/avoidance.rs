@@ -15,13 +15,31 @@
 //!    (default 0: brake) until the offset is reached within μ = 10 cm
 //!    (Eq. 5.10): the seed kept a constant forward pitch, which at 2 m/s and
 //!    a 0.9-1.2 m detection range leaves no time to side-step;
-//! 4. then two waypoints go into the follower: past the obstacle at the
+//! 4. Algorithm 7 loops over the frames: while the obstacle is still in view
+//!    each new frame can push the offset waypoint further out (never back
+//!    in, never to the other side), because the first estimate assumed a
+//!    range (`assumed_range_m`) the obstacle may not be at;
+//! 5. then two waypoints go into the follower: past the obstacle at the
 //!    offset (`pass_distance` ahead), and back on the original leg
 //!    (`rejoin_ahead` further along it), and tracking resumes.
 //!
-//! "Very close" (ratio(C) > 2 and ratio(mkp) > 1.5) → hover; no free zone
-//! at all → hover. A descent that would go below `min_altitude` is not
-//! taken (up instead when τ_u > 0).
+//! Beyond the seed, because an obstacle first seen 0.7-0.9 m ahead at
+//! 1.8-2 m/s leaves 0.45-0.65 m before the hull touches it (the UAV's own
+//! half-width is 0.26 m) and the inner attitude loop needs ~0.2 s to tilt:
+//! - braking and side-stepping use their own, harder limits: tilt up to
+//!   `max_tilt_rad` (0.6 rad, the simulated autopilot's limit, against
+//!   0.35 rad for tracking), an attitude slew of `slew_attitude_rad_s`, a
+//!   stiff velocity loop (`velocity`, saturating at full tilt for all but
+//!   the last ~0.3 m/s) and stiff Eq. 5.12 gains κ (kp 10, clamp 2 m/s), so
+//!   the UAV brakes and slides at once with all the tilt it has;
+//! - "very close" (ratio(C) > 2 and ratio(mkp) > 1.5, Sec. 5.3) hovers as
+//!   the seed says when no side-step is under way; during one it only keeps
+//!   the forward speed at zero and the side-step goes on: hovering there
+//!   would stop the sideways motion and leave the UAV in front of the
+//!   obstacle while it is still drifting towards it.
+//!
+//! No free zone at all → hover. A descent that would go below
+//! `min_altitude` is not taken (up instead when τ_u > 0).
 
 use serde::{Deserialize, Serialize};
 
@@ -158,7 +176,7 @@ impl Default for AvoidanceConfig {
             // 640×480, ~92° horizontal field of view.
             camera: FrontCamera { width: 640.0, height: 480.0, fx: 310.0, fy: 310.0, cx: 320.0, cy: 240.0 },
             assumed_range_m: 1.0,
-            lateral: PidGains { kp: 2.0, ki: 0.2, kd: 0.1, limit: 1.5, i_limit: 0.5 },
+            lateral: PidGains { kp: 10.0, ki: 0.2, kd: 0.1, limit: 2.0, i_limit: 0.5 },
             vertical: PidGains { kp: 1.8, ki: 0.2, kd: 0.05, limit: 1.0, i_limit: 0.5 },
             creep_speed: 0.0,
             reached_m: 0.10,
@@ -166,9 +184,9 @@ impl Default for AvoidanceConfig {
             rejoin_ahead_m: 1.0,
             min_altitude_m: 0.5,
             timeout_s: 8.0,
-            max_tilt_rad: 0.5,
-            slew_attitude_rad_s: 10.0,
-            velocity: PidGains { kp: 4.0, ki: 0.3, kd: 0.0, limit: 5.5, i_limit: 1.0 },
+            max_tilt_rad: 0.6,
+            slew_attitude_rad_s: 30.0,
+            velocity: PidGains { kp: 20.0, ki: 0.3, kd: 0.0, limit: 20.0, i_limit: 1.0 },
         }
     }
 }
@@ -427,6 +445,29 @@ mod tests {
         let r = rejoin.unwrap();
         assert!((r.x - 3.0).abs() < 1e-12 && r.y.abs() < 1e-12);
         assert!(a.active().is_none());
+    }
+
+    #[test]
+    fn later_frames_widen_the_offset_but_never_narrow_or_flip_it() {
+        let mut a = Avoidance::new(AvoidanceConfig::default());
+        let wp = Waypoint { x: 10.0, y: 0.0, z: -1.5, psi: 0.0 };
+        let seen = |left: f64, right: f64| ObstacleState { detected: true, zones: zones(left, right, 0.0, 0.0), ..Default::default() };
+        // Hull right edge at 640 − 240 = 400 px: 80/310 m + 0.46 m to the right.
+        let m = a.start(&seen(200.0, 240.0), [0.0, 0.0, -1.5], 0.0, &wp).unwrap();
+        let y0 = m.target[1];
+        // 0.1 m further right, the hull's right edge now at 440 px: target = 0.1 + 120/310 + 0.46.
+        a.refine(&seen(100.0, 200.0), [0.0, 0.1, -1.5]);
+        let y1 = a.active().unwrap().target[1];
+        assert!((y1 - (0.1 + 120.0 / 310.0 + 0.46)).abs() < 1e-9 && y1 > y0, "{y0} → {y1}");
+        // A smaller hull moves nothing.
+        a.refine(&seen(300.0, 330.0), [0.0, 0.2, -1.5]);
+        assert_eq!(a.active().unwrap().target[1], y1);
+        // One where the left zone is now the wider does not flip the side:
+        // the right edge (630 px) still sets the target.
+        a.refine(&seen(400.0, 10.0), [0.0, 0.2, -1.5]);
+        let m = a.active().unwrap();
+        assert_eq!(m.lateral, Lateral::Right);
+        assert!((m.target[1] - (0.2 + 310.0 / 310.0 + 0.46)).abs() < 1e-9, "{:?}", m.target);
     }
 
     #[test]

@@ -40,7 +40,10 @@
 //!   outputs Nav(0,0,0,0) with `landed = true` (mode Land).
 //! - Hover on "very close" is an active zero-velocity hold (stability mode,
 //!   Tables 5.4-5.5, or the PID velocity loop) rather than a bare
-//!   Nav(0,0,0,0), so the UAV brakes instead of drifting.
+//!   Nav(0,0,0,0), so the UAV brakes instead of drifting. During a
+//!   side-step "very close" does not stop the sideways motion (see
+//!   [`avoidance`]); braking and side-stepping use the avoidance tilt and
+//!   slew limits.
 //! - "Cannot see": the horizontal error fed to the controller is clamped to
 //!   `cannot_see_error_clamp_m`, which caps the approach speed.
 //! - Altitude z in waypoints and pose is NED (down +); altitude = −z.
@@ -251,10 +254,6 @@ impl Controller {
         self.avoid.cancel();
         self.follower = None;
         self.hover_point = None;
-    }
-
-    pub fn avoid_target(&self) -> Option<[f64; 3]> {
-        self.avoid.active().map(|m| m.target)
     }
 
     pub fn follower(&self) -> Option<&WaypointFollower> {

@@ -245,6 +245,31 @@ fn very_close_hovers_and_cannot_see_slows_down() {
 }
 
 #[test]
+fn very_close_during_a_side_step_keeps_stepping_sideways() {
+    // Seen at 1 m (right zone wider), then "very close" at once: the UAV
+    // brakes but the side-step to the right goes on (it does not hover in
+    // front of the obstacle).
+    for kind in [ControllerKind::Fuzzy, ControllerKind::Pid] {
+        let mut c = Controller::new(config(kind)).unwrap();
+        c.set_path(vec![wp(0.0, 0.0, -1.5, 0.0), wp(20.0, 0.0, -1.5, 0.0)]);
+        let mut plant = Plant::at([0.0, 0.0, -1.5], 0.0);
+        plant.v = [1.5, 0.0, 0.0];
+        let zones = FreeZones { left: 150.0, right: 250.0, up: 0.0, down: 0.0 };
+        let seen = ObstacleState { detected: true, zones, ..Default::default() };
+        let cmd = c.step(&ControllerInputs { pose: Some(plant.pose()), obstacle: Some(seen), dt: 0.02 });
+        assert_eq!(cmd.mode, Mode::Avoid, "{kind:?}");
+        let close = ObstacleState { very_close: true, ..seen };
+        for _ in 0..40 {
+            let cmd = c.step(&ControllerInputs { pose: Some(plant.pose()), obstacle: Some(close), dt: 0.02 });
+            assert_eq!(cmd.mode, Mode::Avoid, "{kind:?}");
+            plant.step(&cmd.nav, 0.02);
+        }
+        assert!(plant.p[1] > 0.2 && plant.v[1] > 0.0, "{kind:?} stopped side-stepping: {:?} {:?}", plant.p, plant.v);
+        assert!(plant.v[0] < 0.5, "{kind:?} did not brake: {:?}", plant.v);
+    }
+}
+
+#[test]
 fn bad_dt_and_nan_pose_do_not_panic() {
     let mut c = Controller::new(config(ControllerKind::Pid)).unwrap();
     c.set_path(vec![wp(1.0, 0.0, -1.0, 0.0)]);

@@ -25,7 +25,10 @@
 //!   close" under 0.45 m; states are produced every 120 ms (the seed's frame
 //!   interval). Approach speed 0.5-2 m/s is the PID controller's speed limit
 //!   (the fuzzy controller tops out below 1 m/s). Success = no contact (UAV
-//!   as a cylinder r = w/2, ±h/2 against the box) and the leg's end reached.
+//!   as a cylinder r = w/2, ±h/2 against the box) and the leg's end reached
+//!   (within 60 s). Failures are classified (contact and the controller's
+//!   mode then, or the leg's end not reached; per speed band) and listed
+//!   with their speed and the distance at which the obstacle was first seen.
 
 use std::f64::consts::PI;
 
@@ -300,6 +303,8 @@ pub struct AvoidanceFigures {
     pub by_speed: [(usize, usize); 3],
     /// Contacts by the controller's mode at the moment of contact: hover, track, avoid.
     pub contact_modes: [usize; 3],
+    /// The failed encounters (index, outcome).
+    pub failures: Vec<(usize, EncounterOutcome)>,
 }
 
 /// What happened in one encounter (the failure classification of the benchmark).
@@ -383,12 +388,6 @@ pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha
             }
         })?;
         t += CONTROL_DT;
-        if std::env::var("TRACE").is_ok_and(|v| v == seed.to_string()) {
-            let p = f.pose();
-            let q = o.local([p.position[0], p.position[1]]);
-            let (vf, vr) = vnav_controller::waypoint::to_local(p.velocity[0], p.velocity[1], -heading);
-            eprintln!("t {t:.2} face {:.3} lat {:.3} v {vf:.2} {vr:.2} roll {:.3} pitch {:.3} cmd r {:.3} p {:.3} {:?} det {} vc {} zones {:.0} {:.0} tgt {:?}", -q[0] - o.half[0], q[1], p.attitude[0], p.attitude[1], cmd.nav.roll, cmd.nav.pitch, cmd.mode, obstacle.detected, obstacle.very_close, obstacle.zones.left, obstacle.zones.right, f.ctl.avoid_target());
-        }
         if contact {
             out.contact = true;
             out.contact_mode = Some(cmd.mode);
@@ -407,7 +406,7 @@ pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, 
     let (mut contacts, mut incomplete) = (0, 0);
     let mut by_speed = [(0usize, 0usize); 3];
     let mut contact_modes = [0usize; 3];
-    let verbose = std::env::var_os("VNAV_AVOID_FAILURES").is_some();
+    let mut failures = Vec::new();
     for i in 0..n {
         let e = encounter(base, kind, &mut rng, seed + i as u64)?;
         contacts += e.contact as usize;
@@ -421,8 +420,8 @@ pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, 
             Some(Mode::Avoid) => contact_modes[2] += 1,
             _ => {}
         }
-        if verbose && !e.success() {
-            eprintln!("{i}: {e:?}");
+        if !e.success() {
+            failures.push((i, e));
         }
     }
     Ok(AvoidanceFigures {
@@ -434,6 +433,7 @@ pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, 
         speed_range_m_s: [0.5, 2.0],
         by_speed,
         contact_modes,
+        failures,
     })
 }
 
@@ -467,13 +467,22 @@ pub fn run(base: &ControllerConfig, encounters: usize, seed: u64) -> Result<(Vec
     Ok((out, avoid))
 }
 
-pub fn to_json(machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigures) -> serde_json::Value {
+/// The issue's layout: `{"<mission>": {"fuzzy" | "pid": {"final_error_xy_m",
+/// "final_error_z_m", "cross_track_rms_m"}}, "avoidance": {"encounters",
+/// "success_pct"}}`; everything else (the machine too) is in the printed table.
+pub fn to_json(_machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigures) -> serde_json::Value {
+    let fig = |f: &FlightFigures| {
+        serde_json::json!({
+            "final_error_xy_m": f.final_error_xy_m,
+            "final_error_z_m": f.final_error_z_m,
+            "cross_track_rms_m": f.cross_track_rms_m,
+        })
+    };
     let mut obj = serde_json::Map::new();
-    obj.insert("machine".into(), machine.into());
     for (name, pair) in m {
-        obj.insert(name.clone(), serde_json::to_value(pair).unwrap_or_default());
+        obj.insert(name.clone(), serde_json::json!({ "fuzzy": fig(&pair.fuzzy), "pid": fig(&pair.pid) }));
     }
-    obj.insert("avoidance".into(), serde_json::to_value(a).unwrap_or_default());
+    obj.insert("avoidance".into(), serde_json::json!({ "encounters": a.encounters, "success_pct": a.success_pct }));
     serde_json::Value::Object(obj)
 }
 
@@ -494,11 +503,55 @@ pub fn print_table(machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigu
         "  failures by speed: 0.5-1 m/s {}, 1-1.5 m/s {}, 1.5-2 m/s {}; contacts while hover {}, track {}, avoid {}",
         b(0), b(1), b(2), a.contact_modes[0], a.contact_modes[1], a.contact_modes[2]
     );
+    for (i, e) in a.failures.iter().take(20) {
+        println!(
+            "  failed #{i}: {:.2} m/s, first seen {} ahead (range {:.2} m), {} {:.2} m wide at {:+.2} m, {}",
+            e.speed,
+            e.first_detection_m.map_or("never".into(), |d| format!("{d:.2} m")),
+            e.detect_range_m,
+            if e.pillar { "pillar" } else { "box" },
+            e.width_m,
+            e.lateral_m,
+            match (e.contact, e.contact_mode) {
+                (true, Some(m)) => format!("contact in {m:?}"),
+                (true, None) => "contact".into(),
+                _ => "leg end not reached in 60 s".into(),
+            }
+        );
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_has_exactly_the_issues_layout() {
+        let f = FlightFigures { final_error_xy_m: 0.05, final_error_z_m: 0.01, cross_track_rms_m: 0.1, time_s: 50.0, completed: true };
+        let m = vec![("diamond".to_string(), MissionPair { fuzzy: f.clone(), pid: f, nominal_length_m: 53.9 })];
+        let a = AvoidanceFigures {
+            encounters: 10,
+            success_pct: 90.0,
+            contacts: 1,
+            not_completed: 0,
+            controller: "pid".into(),
+            speed_range_m_s: [0.5, 2.0],
+            by_speed: [(3, 0), (3, 0), (4, 1)],
+            contact_modes: [0, 0, 1],
+            failures: Vec::new(),
+        };
+        let v = to_json("cpu", &m, &a);
+        let keys = |v: &serde_json::Value| {
+            let mut k = v.as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&v), ["avoidance", "diamond"]);
+        assert_eq!(keys(&v["diamond"]), ["fuzzy", "pid"]);
+        assert_eq!(keys(&v["diamond"]["pid"]), ["cross_track_rms_m", "final_error_xy_m", "final_error_z_m"]);
+        assert_eq!(keys(&v["avoidance"]), ["encounters", "success_pct"]);
+        assert_eq!(v["avoidance"]["success_pct"], 90.0);
+    }
 
     #[test]
     fn mission_lengths_are_the_seeds() {

@@ -223,20 +223,26 @@ pub fn random_map(rng: &mut ChaCha8Rng, n: usize, density: f64) -> Result<Occupa
     Ok(OccupancyGrid::from_ascii(&text.join("\n"), 1.0, DEFAULT_SAFETY_DISTANCE_M)?)
 }
 
+/// Serialised as the issue's layout `{"maps", "length_ratio_median",
+/// "length_ratio_max", "time_ms_p50", "time_ms_p99"}`; the rest is printed.
 #[derive(Serialize)]
 pub struct PlannerBench {
+    #[serde(skip)]
     pub machine: String,
     pub maps: usize,
+    #[serde(skip)]
     pub unreachable_skipped: usize,
     pub length_ratio_median: f64,
     pub length_ratio_max: f64,
     pub time_ms_p50: f64,
     pub time_ms_p99: f64,
+    #[serde(skip)]
     pub optimal_time_ms_p50: f64,
+    #[serde(skip)]
     pub examples: Vec<ExampleResult>,
 }
 
-#[derive(Serialize)]
+
 pub struct ExampleResult {
     pub name: String,
     pub sa_length_m: f64,
@@ -342,6 +348,25 @@ mod tests {
             let g = OccupancyGrid::load(dir.join(format!("{}.yaml", e.name)), DEFAULT_SAFETY_DISTANCE_M).unwrap();
             assert_eq!(g, example_grid(e).unwrap(), "{} differs: rerun vnav plan --write-examples deploy/maps", e.name);
         }
+    }
+
+    #[test]
+    fn planner_json_has_exactly_the_issues_layout() {
+        let b = PlannerBench {
+            machine: "cpu".into(),
+            maps: 2,
+            unreachable_skipped: 1,
+            length_ratio_median: 1.0,
+            length_ratio_max: 1.01,
+            time_ms_p50: 30.0,
+            time_ms_p99: 50.0,
+            optimal_time_ms_p50: 0.2,
+            examples: Vec::new(),
+        };
+        let v = serde_json::to_value(&b).unwrap();
+        let mut keys: Vec<_> = v.as_object().unwrap().keys().cloned().collect();
+        keys.sort();
+        assert_eq!(keys, ["length_ratio_max", "length_ratio_median", "maps", "time_ms_p50", "time_ms_p99"]);
     }
 
     #[test]
