@@ -119,6 +119,7 @@ pub fn choose_vertical(z: &FreeZones, wp_above: f64) -> Vertical {
 
 /// Front camera pinhole parameters (Appendix B), pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FrontCamera {
     pub width: f64,
     pub height: f64,
@@ -129,7 +130,7 @@ pub struct FrontCamera {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct AvoidanceConfig {
     /// UAV width w and height h (m), Eq. 5.11.
     pub uav_width_m: f64,

@@ -127,6 +127,7 @@ pub enum ControllerKind {
 
 /// Output slew limits (per second).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SlewLimits {
     pub attitude_rad_s: f64,
     pub yaw_rate_rad_s2: f64,
@@ -134,7 +135,7 @@ pub struct SlewLimits {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
     pub kind: ControllerKind,
     pub fuzzy: FuzzyConfig,

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Gains and limits of one loop.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PidGains {
     pub kp: f64,
     pub ki: f64,
@@ -48,7 +49,7 @@ impl Pid {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct CascadeConfig {
     /// Position error (m) → velocity set-point (m/s), limit = max speed.
     pub position: PidGains,

@@ -291,3 +291,15 @@ fn controller_config_loads_from_toml() {
     assert_eq!(pid.tolerance.radius_m, 0.1);
     assert_eq!(pid.tolerance.yaw_fraction, 0.1);
 }
+
+#[test]
+fn deploy_config_is_the_library_default_and_typos_are_errors() {
+    // deploy/config/controller.toml spells out every key; it must stay in
+    // step with the struct (the service loads it with deny_unknown_fields).
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/config/controller.toml");
+    let file: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let cfg: ControllerConfig = file["controller"].clone().try_into().unwrap();
+    assert_eq!(cfg, ControllerConfig::default());
+    assert!(toml::from_str::<ControllerConfig>("[avoidance]\nmax_tilt = 0.5\n").is_err());
+    assert!(toml::from_str::<ControllerConfig>("[pid.velocity]\nkp = 1.0\nki = 0.0\nkd = 0.0\nlimit = 1.0\ni_limit = 0.0\nkq = 1.0\n").is_err());
+}

@@ -118,7 +118,7 @@ pub fn position_rules(table: &[[[Label; 5]; 5]; 3]) -> Vec<Rule> {
 
 /// Membership ranges of every variable (serde: loadable from TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct FuzzyConfig {
     /// Output-universe samples for the centroid (Eq. 5.4).
     pub samples: usize,

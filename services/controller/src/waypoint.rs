@@ -53,7 +53,7 @@ pub struct NavDirections {
 
 /// Tolerances of Eq. 5.7.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct Tolerance {
     /// Horizontal radius (m): 0.25.
     pub radius_m: f64,
