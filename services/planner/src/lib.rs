@@ -84,7 +84,7 @@ pub struct Path {
 pub enum PlanError {
     #[error("{which} point ({x:.2}, {y:.2}) is outside the map")]
     OutsideMap { which: &'static str, x: f64, y: f64 },
-    #[error("{which} point ({x:.2}, {y:.2}) is in an {cell:?} cell")]
+    #[error("{which} point ({x:.2}, {y:.2}) is in a cell that is not free ({cell:?})")]
     Blocked { which: &'static str, x: f64, y: f64, cell: Cell },
     #[error("goal ({x:.2}, {y:.2}) cannot be reached from the start")]
     Unreachable { x: f64, y: f64 },
