@@ -245,6 +245,31 @@ fn very_close_hovers_and_cannot_see_slows_down() {
 }
 
 #[test]
+fn very_close_during_a_side_step_keeps_stepping_sideways() {
+    // Seen at 1 m (right zone wider), then "very close" at once: the UAV
+    // brakes but the side-step to the right goes on (it does not hover in
+    // front of the obstacle).
+    for kind in [ControllerKind::Fuzzy, ControllerKind::Pid] {
+        let mut c = Controller::new(config(kind)).unwrap();
+        c.set_path(vec![wp(0.0, 0.0, -1.5, 0.0), wp(20.0, 0.0, -1.5, 0.0)]);
+        let mut plant = Plant::at([0.0, 0.0, -1.5], 0.0);
+        plant.v = [1.5, 0.0, 0.0];
+        let zones = FreeZones { left: 150.0, right: 250.0, up: 0.0, down: 0.0 };
+        let seen = ObstacleState { detected: true, zones, ..Default::default() };
+        let cmd = c.step(&ControllerInputs { pose: Some(plant.pose()), obstacle: Some(seen), dt: 0.02 });
+        assert_eq!(cmd.mode, Mode::Avoid, "{kind:?}");
+        let close = ObstacleState { very_close: true, ..seen };
+        for _ in 0..40 {
+            let cmd = c.step(&ControllerInputs { pose: Some(plant.pose()), obstacle: Some(close), dt: 0.02 });
+            assert_eq!(cmd.mode, Mode::Avoid, "{kind:?}");
+            plant.step(&cmd.nav, 0.02);
+        }
+        assert!(plant.p[1] > 0.2 && plant.v[1] > 0.0, "{kind:?} stopped side-stepping: {:?} {:?}", plant.p, plant.v);
+        assert!(plant.v[0] < 0.5, "{kind:?} did not brake: {:?}", plant.v);
+    }
+}
+
+#[test]
 fn bad_dt_and_nan_pose_do_not_panic() {
     let mut c = Controller::new(config(ControllerKind::Pid)).unwrap();
     c.set_path(vec![wp(1.0, 0.0, -1.0, 0.0)]);
@@ -265,4 +290,16 @@ fn controller_config_loads_from_toml() {
     assert_eq!(pid.kind, ControllerKind::Pid);
     assert_eq!(pid.tolerance.radius_m, 0.1);
     assert_eq!(pid.tolerance.yaw_fraction, 0.1);
+}
+
+#[test]
+fn deploy_config_is_the_library_default_and_typos_are_errors() {
+    // deploy/config/controller.toml spells out every key; it must stay in
+    // step with the struct (the service loads it with deny_unknown_fields).
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/config/controller.toml");
+    let file: toml::Table = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let cfg: ControllerConfig = file["controller"].clone().try_into().unwrap();
+    assert_eq!(cfg, ControllerConfig::default());
+    assert!(toml::from_str::<ControllerConfig>("[avoidance]\nmax_tilt = 0.5\n").is_err());
+    assert!(toml::from_str::<ControllerConfig>("[pid.velocity]\nkp = 1.0\nki = 0.0\nkd = 0.0\nlimit = 1.0\ni_limit = 0.0\nkq = 1.0\n").is_err());
 }

@@ -25,7 +25,10 @@
 //!   close" under 0.45 m; states are produced every 120 ms (the seed's frame
 //!   interval). Approach speed 0.5-2 m/s is the PID controller's speed limit
 //!   (the fuzzy controller tops out below 1 m/s). Success = no contact (UAV
-//!   as a cylinder r = w/2, ±h/2 against the box) and the leg's end reached.
+//!   as a cylinder r = w/2, ±h/2 against the box) and the leg's end reached
+//!   (within 60 s). Failures are classified (contact and the controller's
+//!   mode then, or the leg's end not reached; per speed band) and listed
+//!   with their speed and the distance at which the obstacle was first seen.
 
 use std::f64::consts::PI;
 
@@ -296,10 +299,37 @@ pub struct AvoidanceFigures {
     pub not_completed: usize,
     pub controller: String,
     pub speed_range_m_s: [f64; 2],
+    /// Failures per approach-speed band [0.5, 1), [1, 1.5), [1.5, 2] m/s: (encounters, failures).
+    pub by_speed: [(usize, usize); 3],
+    /// Contacts by the controller's mode at the moment of contact: hover, track, avoid.
+    pub contact_modes: [usize; 3],
+    /// The failed encounters (index, outcome).
+    pub failures: Vec<(usize, EncounterOutcome)>,
 }
 
-/// One randomised encounter; returns (contact, completed).
-pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha8Rng, seed: u64) -> Result<(bool, bool)> {
+/// What happened in one encounter (the failure classification of the benchmark).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct EncounterOutcome {
+    pub speed: f64,
+    pub detect_range_m: f64,
+    pub width_m: f64,
+    pub lateral_m: f64,
+    pub pillar: bool,
+    pub contact: bool,
+    pub contact_mode: Option<Mode>,
+    /// Forward distance to the obstacle's face when it was first detected (m).
+    pub first_detection_m: Option<f64>,
+    pub completed: bool,
+}
+
+impl EncounterOutcome {
+    pub fn success(&self) -> bool {
+        !self.contact && self.completed
+    }
+}
+
+/// One randomised encounter.
+pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha8Rng, seed: u64) -> Result<EncounterOutcome> {
     let speed = rng.random_range(0.5..=2.0);
     let heading = rng.random_range(-PI..PI);
     let dist = rng.random_range(5.0..8.0);
@@ -326,7 +356,17 @@ pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha
     let (r_uav, h_uav) = (cfg.avoidance.uav_width_m / 2.0, cfg.avoidance.uav_height_m / 2.0);
     let mut f = Flight::new(cfg, [0.0, 0.0, z], heading, seed)?;
     f.ctl.set_path(wps);
-    let mut contact = false;
+    let mut out = EncounterOutcome {
+        speed,
+        detect_range_m: cam.detect_range_m,
+        width_m: width,
+        lateral_m: lateral,
+        pillar,
+        contact: false,
+        contact_mode: None,
+        first_detection_m: None,
+        completed: false,
+    };
     let mut obstacle = ObstacleState::default();
     let mut k = 0usize;
     let t_max = 60.0;
@@ -335,29 +375,54 @@ pub fn encounter(base: &ControllerConfig, kind: ControllerKind, rng: &mut ChaCha
         if k % 6 == 0 {
             let p = f.pose();
             obstacle = cam.observe(&o, p.position, p.attitude[2]);
+            if obstacle.detected && out.first_detection_m.is_none() {
+                let q = o.local([p.position[0], p.position[1]]);
+                out.first_detection_m = Some(-q[0] - o.half[0]);
+            }
         }
         k += 1;
+        let mut contact = false;
         let cmd = f.step(Some(obstacle), |p| {
             if o.distance([p.x, p.y]) < r_uav && p.z - h_uav <= o.z[1] && p.z + h_uav >= o.z[0] {
                 contact = true;
             }
         })?;
         t += CONTROL_DT;
-        if contact || cmd.mode == Mode::Land {
+        if contact {
+            out.contact = true;
+            out.contact_mode = Some(cmd.mode);
+            break;
+        }
+        if cmd.mode == Mode::Land {
             break;
         }
     }
-    let done = f.ctl.follower().is_some_and(|fl| fl.is_landing());
-    Ok((contact, done))
+    out.completed = f.ctl.follower().is_some_and(|fl| fl.is_landing());
+    Ok(out)
 }
 
 pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, seed: u64) -> Result<AvoidanceFigures> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut contacts, mut incomplete) = (0, 0);
+    let mut by_speed = [(0usize, 0usize); 3];
+    let mut contact_modes = [0usize; 3];
+    let mut failures = Vec::new();
     for i in 0..n {
-        let (c, done) = encounter(base, kind, &mut rng, seed + i as u64)?;
-        contacts += c as usize;
-        incomplete += (!c && !done) as usize;
+        let e = encounter(base, kind, &mut rng, seed + i as u64)?;
+        contacts += e.contact as usize;
+        incomplete += (!e.contact && !e.completed) as usize;
+        let band = (((e.speed - 0.5) / 0.5) as usize).min(2);
+        by_speed[band].0 += 1;
+        by_speed[band].1 += (!e.success()) as usize;
+        match e.contact_mode {
+            Some(Mode::Hover) => contact_modes[0] += 1,
+            Some(Mode::Track) => contact_modes[1] += 1,
+            Some(Mode::Avoid) => contact_modes[2] += 1,
+            _ => {}
+        }
+        if !e.success() {
+            failures.push((i, e));
+        }
     }
     Ok(AvoidanceFigures {
         encounters: n,
@@ -366,6 +431,9 @@ pub fn bench_avoidance(base: &ControllerConfig, kind: ControllerKind, n: usize, 
         not_completed: incomplete,
         controller: format!("{kind:?}").to_lowercase(),
         speed_range_m_s: [0.5, 2.0],
+        by_speed,
+        contact_modes,
+        failures,
     })
 }
 
@@ -399,13 +467,22 @@ pub fn run(base: &ControllerConfig, encounters: usize, seed: u64) -> Result<(Vec
     Ok((out, avoid))
 }
 
-pub fn to_json(machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigures) -> serde_json::Value {
+/// The issue's layout: `{"<mission>": {"fuzzy" | "pid": {"final_error_xy_m",
+/// "final_error_z_m", "cross_track_rms_m"}}, "avoidance": {"encounters",
+/// "success_pct"}}`; everything else (the machine too) is in the printed table.
+pub fn to_json(_machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigures) -> serde_json::Value {
+    let fig = |f: &FlightFigures| {
+        serde_json::json!({
+            "final_error_xy_m": f.final_error_xy_m,
+            "final_error_z_m": f.final_error_z_m,
+            "cross_track_rms_m": f.cross_track_rms_m,
+        })
+    };
     let mut obj = serde_json::Map::new();
-    obj.insert("machine".into(), machine.into());
     for (name, pair) in m {
-        obj.insert(name.clone(), serde_json::to_value(pair).unwrap_or_default());
+        obj.insert(name.clone(), serde_json::json!({ "fuzzy": fig(&pair.fuzzy), "pid": fig(&pair.pid) }));
     }
-    obj.insert("avoidance".into(), serde_json::to_value(a).unwrap_or_default());
+    obj.insert("avoidance".into(), serde_json::json!({ "encounters": a.encounters, "success_pct": a.success_pct }));
     serde_json::Value::Object(obj)
 }
 
@@ -421,11 +498,60 @@ pub fn print_table(machine: &str, m: &[(String, MissionPair)], a: &AvoidanceFigu
         "avoidance: {} encounters at {:.1}-{:.1} m/s ({}), success {:.2} % ({} contacts, {} not finished; target >= 99.5 %)",
         a.encounters, a.speed_range_m_s[0], a.speed_range_m_s[1], a.controller, a.success_pct, a.contacts, a.not_completed
     );
+    let b = |i: usize| format!("{}/{}", a.by_speed[i].1, a.by_speed[i].0);
+    println!(
+        "  failures by speed: 0.5-1 m/s {}, 1-1.5 m/s {}, 1.5-2 m/s {}; contacts while hover {}, track {}, avoid {}",
+        b(0), b(1), b(2), a.contact_modes[0], a.contact_modes[1], a.contact_modes[2]
+    );
+    for (i, e) in a.failures.iter().take(20) {
+        println!(
+            "  failed #{i}: {:.2} m/s, first seen {} ahead (range {:.2} m), {} {:.2} m wide at {:+.2} m, {}",
+            e.speed,
+            e.first_detection_m.map_or("never".into(), |d| format!("{d:.2} m")),
+            e.detect_range_m,
+            if e.pillar { "pillar" } else { "box" },
+            e.width_m,
+            e.lateral_m,
+            match (e.contact, e.contact_mode) {
+                (true, Some(m)) => format!("contact in {m:?}"),
+                (true, None) => "contact".into(),
+                _ => "leg end not reached in 60 s".into(),
+            }
+        );
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_has_exactly_the_issues_layout() {
+        let f = FlightFigures { final_error_xy_m: 0.05, final_error_z_m: 0.01, cross_track_rms_m: 0.1, time_s: 50.0, completed: true };
+        let m = vec![("diamond".to_string(), MissionPair { fuzzy: f.clone(), pid: f, nominal_length_m: 53.9 })];
+        let a = AvoidanceFigures {
+            encounters: 10,
+            success_pct: 90.0,
+            contacts: 1,
+            not_completed: 0,
+            controller: "pid".into(),
+            speed_range_m_s: [0.5, 2.0],
+            by_speed: [(3, 0), (3, 0), (4, 1)],
+            contact_modes: [0, 0, 1],
+            failures: Vec::new(),
+        };
+        let v = to_json("cpu", &m, &a);
+        let keys = |v: &serde_json::Value| {
+            let mut k = v.as_object().unwrap().keys().cloned().collect::<Vec<_>>();
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&v), ["avoidance", "diamond"]);
+        assert_eq!(keys(&v["diamond"]), ["fuzzy", "pid"]);
+        assert_eq!(keys(&v["diamond"]["pid"]), ["cross_track_rms_m", "final_error_xy_m", "final_error_z_m"]);
+        assert_eq!(keys(&v["avoidance"]), ["encounters", "success_pct"]);
+        assert_eq!(v["avoidance"]["success_pct"], 90.0);
+    }
 
     #[test]
     fn mission_lengths_are_the_seeds() {
