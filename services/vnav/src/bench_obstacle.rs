@@ -49,10 +49,10 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use vnav_obstacle::{CameraIntrinsics, Detection, ObstacleConfig, ObstacleDetector, intrinsics_from_yaml};
+use vnav_obstacle::{CameraIntrinsics, Detection, ObstacleConfig, ObstacleDetector, Rect, intrinsics_from_yaml};
 use vnav_sim::render::{
-    Background, BodyPose, CameraConfig, CameraPose, FrontCamera, GroundLayer, Lighting, Mapping, MipTexture, Obstacle, PixelFormat, Scene, Surface, Texture,
-    asset_dir,
+    Background, BodyPose, CameraConfig, CameraPose, FrontCamera, GroundLayer, Lighting, Mapping, MipTexture, Obstacle, PinholeCamera, PixelFormat, Scene,
+    Surface, Texture, asset_dir, front::Shape,
 };
 
 use crate::stats::quantile;
@@ -194,23 +194,6 @@ impl Geom {
             }
         }
     }
-    /// Corners of the obstacle's box for its image extent.
-    fn corners(&self) -> Vec<Vector3<f64>> {
-        let (n0, n1, e0, e1, top) = match *self {
-            Geom::Plane { x0, y0, y1, top } => (x0, x0, y0, y1, top),
-            Geom::Cylinder { n, e, r, top } => (n - r, n + r, e - r, e + r, top),
-            Geom::Tree { n, e, rc, hc, hh, .. } => (n - rc, n + rc, e - rc, e + rc, hc + hh),
-        };
-        let mut v = Vec::new();
-        for nn in [n0, n1] {
-            for ee in [e0, e1] {
-                for zz in [0.0, -top] {
-                    v.push(Vector3::new(nn, ee, zz));
-                }
-            }
-        }
-        v
-    }
 }
 
 /// An obstacle of `kind` whose surface in the path is at north `x_s`, with
@@ -325,7 +308,15 @@ struct Encounter {
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
-    zone_clears: Option<bool>,
+    /// Evaluated frames, of them "cannot see", while the surface was ≥ 0.5 m away.
+    evaluated: usize,
+    cannot_see: usize,
+    /// Largest expansion scale and its per-interval excess `(s − 1)/Δt`
+    /// (1/s, the inverse time to contact) seen at ≥ 0.5 m: why a miss was missed.
+    max_scale: f64,
+    max_inverse_ttc: f64,
+    /// (lateral, vertical) zone of Algorithm 7 clears the obstacle.
+    zone_clears: Option<(bool, bool)>,
     frames: usize,
 }
 
@@ -358,32 +349,89 @@ fn wobble(t: f64, a: [f64; 4]) -> (f64, f64) {
     (a[0] * (2.0 * PI * a[1] * t).sin(), a[2] * (2.0 * PI * a[3] * t + 1.0).sin())
 }
 
-fn true_box(cam: &CameraIntrinsics, pose: &CameraPose, g: &Geom) -> Option<[f64; 4]> {
-    let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
-    for q in g.corners() {
-        let p = pose.world_to_camera(&q);
-        if p.z < 0.05 {
-            return None;
+/// Whether a world ray `origin + t·dir` (t > 5 cm) hits one of the obstacle's
+/// rendered parts: the truth the free zones are judged against, taken from the
+/// very shapes the frontal camera draws (cuboid sides, the tree's trunk and
+/// crown, pillar caps), not from a bounding box.
+fn ray_hits(o: &Obstacle, origin: &Vector3<f64>, dir: &Vector3<f64>) -> bool {
+    const NEAR: f64 = 0.05;
+    // Smallest root > NEAR of a·t² + b·t + c = 0 (both roots, for the caller's range test).
+    let roots = |a: f64, b: f64, c: f64| -> [Option<f64>; 2] {
+        let disc = b * b - 4.0 * a * c;
+        if a.abs() < 1e-12 || disc < 0.0 {
+            return [None, None];
         }
-        let (u, v) = (cam.fx * p.x / p.z + cam.cx, cam.fy * p.y / p.z + cam.cy);
-        b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
-    }
-    Some(b)
+        let q = disc.sqrt();
+        let ok = |t: f64| (t > NEAR).then_some(t);
+        [ok((-b - q) / (2.0 * a)), ok((-b + q) / (2.0 * a))]
+    };
+    o.parts.iter().any(|part| match part.shape {
+        Shape::Quad { centre, eu, ev, half_u, half_v, normal, .. } => {
+            let den = normal.dot(dir);
+            if den.abs() < 1e-12 {
+                return false;
+            }
+            let t = normal.dot(&(centre - origin)) / den;
+            let p = origin + dir * t - centre;
+            t > NEAR && p.dot(&eu).abs() <= half_u && p.dot(&ev).abs() <= half_v
+        }
+        Shape::Cylinder { centre_ne, radius, z_top, z_bottom } => {
+            let (ox, oy) = (origin.x - centre_ne[0], origin.y - centre_ne[1]);
+            roots(dir.x * dir.x + dir.y * dir.y, 2.0 * (ox * dir.x + oy * dir.y), ox * ox + oy * oy - radius * radius)
+                .into_iter()
+                .flatten()
+                .any(|t| (z_top..=z_bottom).contains(&(origin.z + t * dir.z)))
+        }
+        Shape::Disk { centre, radius } => {
+            if dir.z.abs() < 1e-12 {
+                return false;
+            }
+            let t = (centre.z - origin.z) / dir.z;
+            let p = origin + dir * t - centre;
+            t > NEAR && p.x * p.x + p.y * p.y <= radius * radius
+        }
+        Shape::Ellipsoid { centre, radii } => {
+            let (oc, d) = ((origin - centre).component_div(&radii), dir.component_div(&radii));
+            roots(d.dot(&d), 2.0 * oc.dot(&d), oc.dot(&oc) - 1.0).into_iter().any(|t| t.is_some())
+        }
+    })
 }
 
-/// The widest free zone (Algorithm 8) clears the obstacle's true box.
-fn zone_clears(d: &Detection, truth: Option<[f64; 4]>) -> Option<bool> {
-    let z = d.free_zones?;
-    let b = truth?;
-    let zones = [(z.tau_l, z.left), (z.tau_r, z.right), (z.tau_u, z.up), (z.tau_d, z.down)];
-    let (tau, rect) = zones.iter().copied().max_by(|a, b| a.0.total_cmp(&b.0))?;
-    if tau <= 0.0 {
-        return Some(false);
+/// Fraction of a full-image rectangle's pixels (sampled every 2 px) whose
+/// ray, through the lens model the frame was rendered with (barrel
+/// distortion included), hits the obstacle. `None` for an empty rectangle.
+fn covered_fraction(model: &PinholeCamera, pose: &CameraPose, o: &Obstacle, rect: &Rect) -> Option<f64> {
+    let (mut n, mut hit) = (0usize, 0usize);
+    let mut v = rect.y0 + 1.0;
+    while v < rect.y1 {
+        let mut u = rect.x0 + 1.0;
+        while u < rect.x1 {
+            if let Some((x, y)) = model.pixel_to_normalised(u, v) {
+                n += 1;
+                let dir = pose.world_from_camera * Vector3::new(x, y, 1.0);
+                hit += usize::from(ray_hits(o, &pose.position, &dir));
+            }
+            u += 2.0;
+        }
+        v += 2.0;
     }
-    let ix = (rect.x1.min(b[2]) - rect.x0.max(b[0])).max(0.0);
-    let iy = (rect.y1.min(b[3]) - rect.y0.max(b[1])).max(0.0);
-    let area = (rect.width() * rect.height()).max(1.0);
-    Some(ix * iy / area < 0.1)
+    (n > 0).then(|| hit as f64 / n as f64)
+}
+
+/// Whether the free zones of the first detection lead past the obstacle:
+/// (lateral, vertical), each the zone Algorithm 7 picks (process 1: the wider
+/// of τ_l, τ_r; process 2: the wider of τ_u, τ_d; the next waypoint straight
+/// ahead, so ties go left / down as in the controller's `choose_lateral` /
+/// `choose_vertical`). A zone clears when it is non-empty and under 10 % of
+/// it sees the obstacle (the hull of keypoints lies inside the obstacle's
+/// outline, so a thin strip of it is expected at the zone's inner edge).
+fn zone_clears(d: &Detection, model: &PinholeCamera, pose: &CameraPose, o: &Obstacle) -> Option<(bool, bool)> {
+    let z = d.free_zones?;
+    let judge = |a: (f64, Rect), b: (f64, Rect)| -> bool {
+        let (tau, rect) = if b.0 > a.0 { b } else { a };
+        tau > 0.0 && covered_fraction(model, pose, o, &rect).is_some_and(|f| f < 0.1)
+    };
+    Some((judge((z.tau_l, z.left), (z.tau_r, z.right)), judge((z.tau_d, z.down), (z.tau_u, z.up))))
 }
 
 struct Worker {
@@ -432,7 +480,7 @@ impl Worker {
         let mut scene = base.clone();
         scene.obstacles.push(placed.obstacle.clone());
         let mut det = self.detector(cfg)?;
-        let mut e = Encounter { kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, zone_clears: None, frames: 0 };
+        let mut e = Encounter { kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zone_clears: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -473,6 +521,12 @@ impl Worker {
                 if (d.detected || d.cannot_see) && dist >= 0.5 {
                     e.flagged_before_half_m = true;
                 }
+                if dist >= 0.5 {
+                    e.evaluated += 1;
+                    e.cannot_see += usize::from(d.cannot_see);
+                    e.max_scale = e.max_scale.max(d.scale);
+                    e.max_inverse_ttc = e.max_inverse_ttc.max((d.scale - 1.0) / d.interval_s);
+                }
                 if d.very_close {
                     e.very_close_before_end = true;
                 }
@@ -480,16 +534,11 @@ impl Worker {
                     // Shift the surface distance to the compared-frame midpoint? No:
                     // the decision is taken now, at this frame's distance.
                     e.first = Some((dist, dist / speed));
-                    // Adjust the pose for the moved obstacle: in hover the
-                    // camera is still and the obstacle came closer, so the
-                    // true box uses the obstacle's current place.
-                    let g = match placed.geom {
-                        Geom::Plane { x0, y0, y1, top } => Geom::Plane { x0: x0 - shift, y0, y1, top },
-                        Geom::Cylinder { n, e, r, top } => Geom::Cylinder { n: n - shift, e, r, top },
-                        Geom::Tree { n, e, trunk, hc, hh, rc } => Geom::Tree { n: n - shift, e, trunk, hc, hh, rc },
-                    };
+                    // In hover the camera is still and the obstacle came
+                    // closer: judge the zones against where it is now.
                     if !matches!(kind, Kind::Wall | Kind::Textureless) {
-                        e.zone_clears = zone_clears(&d, true_box(&self.intr, &pose, &g));
+                        let now = placed.obstacle.translated(Vector3::new(-shift, 0.0, 0.0));
+                        e.zone_clears = zone_clears(&d, self.cam.model(), &pose, &now);
                     }
                 }
             }
@@ -667,8 +716,9 @@ pub fn run(o: &Options) -> Result<Value> {
                 let early = g.iter().filter(|e| e.early()).count();
                 let firsts: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.0)).collect();
                 let ttcs: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.1)).collect();
-                let zones: Vec<bool> = g.iter().filter_map(|e| e.zone_clears).collect();
-                let clears = zones.iter().filter(|z| **z).count();
+                let zones: Vec<(bool, bool)> = g.iter().filter_map(|e| e.zone_clears).collect();
+                let clears = zones.iter().filter(|z| z.0).count();
+                let clears_v = zones.iter().filter(|z| z.1).count();
                 let vc = g.iter().filter(|e| e.very_close_before_end).count();
                 rows.push(json!({
                     "type": kind.name(), "environment": if indoor { "indoor" } else { "outdoor" },
@@ -677,7 +727,7 @@ pub fn run(o: &Options) -> Result<Value> {
                     "accuracy_pct": pct(d, g.len()),
                     "first_detection_m_p50": quantile(&firsts, 0.5), "first_detection_m_p10": quantile(&firsts, 0.1), "first_detection_m_p90": quantile(&firsts, 0.9),
                     "first_detection_ttc_s_p50": quantile(&ttcs, 0.5),
-                    "free_zone_clears": clears, "free_zone_judged": zones.len(),
+                    "free_zone_clears": clears, "free_zone_vertical_clears": clears_v, "free_zone_judged": zones.len(),
                     "very_close_by_0_4m": vc,
                 }));
             }
@@ -691,6 +741,16 @@ pub fn run(o: &Options) -> Result<Value> {
         neg_rows.insert(what.into(), json!({"segments": g.len(), "seconds": s, "alarms": a, "per_10min": a as f64 / (s / 600.0)}));
     }
     let frames: usize = enc.iter().map(|e| e.frames).sum();
+    // Every failed encounter, to see why (not part of the layout).
+    let failures: Vec<Value> = enc
+        .iter()
+        .filter(|e| !e.success())
+        .map(|e| {
+            json!({"type": e.kind.name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
+                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1),
+                "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
+        })
+        .collect();
     Ok(json!({
         "machine": machine(),
         "encounters": enc.len(),
@@ -711,6 +771,7 @@ pub fn run(o: &Options) -> Result<Value> {
         "table": rows,
         "negatives": Value::Object(neg_rows),
         "approach_frames": frames,
+        "failures": failures,
         "image": format!("{W}x{H} @ {FPS} Hz"),
         "seed": o.seed,
         "elapsed_s": started.elapsed().as_secs_f64(),
@@ -728,14 +789,14 @@ fn machine() -> String {
 pub fn print_table(v: &Value) {
     println!("vnav bench obstacle — {}, {}", v["machine"].as_str().unwrap_or(""), v["image"].as_str().unwrap_or(""));
     println!(
-        "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8} {:>18} {:>9} {:>6}",
-        "type", "env", "scen.", "situated", "detected", "failed", "early", "acc. %", "first det. m p10/50/90", "zone ok", "vc"
+        "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8} {:>18} {:>14} {:>6}",
+        "type", "env", "scen.", "situated", "detected", "failed", "early", "acc. %", "first det. m p10/50/90", "zone L/R U/D", "vc"
     );
     for r in v["table"].as_array().into_iter().flatten() {
         let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         let u = |k: &str| r[k].as_u64().unwrap_or(0);
         println!(
-            "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8.1} {:>6.2}/{:>5.2}/{:>5.2} {:>4}/{:<4} {:>6}",
+            "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8.1} {:>6.2}/{:>5.2}/{:>5.2} {:>4} {:>4}/{:<4} {:>6}",
             r["type"].as_str().unwrap_or(""),
             r["environment"].as_str().unwrap_or(""),
             r["scenario"].as_str().unwrap_or(""),
@@ -748,6 +809,7 @@ pub fn print_table(v: &Value) {
             f("first_detection_m_p50"),
             f("first_detection_m_p90"),
             u("free_zone_clears"),
+            u("free_zone_vertical_clears"),
             u("free_zone_judged"),
             u("very_close_by_0_4m"),
         );
