@@ -38,6 +38,14 @@ pub struct FeatureParams {
     pub contrast_threshold: f64,
     pub edge_threshold: f64,
     pub sigma: f64,
+    /// Contrast-limited adaptive histogram equalisation of the (resized) ROI
+    /// before SIFT, with this clip limit (0 = off): a dark obstacle against
+    /// a bright sky, or a face in its own shadow, otherwise keeps too few
+    /// keypoints above SIFT's absolute contrast threshold. The clip limit
+    /// bounds the gain (and so the noise amplification) on flat surfaces.
+    pub clahe_clip: f64,
+    /// CLAHE tiles across the ROI's width (rows follow the aspect ratio).
+    pub clahe_tiles: i32,
 }
 
 impl Default for FeatureParams {
@@ -49,6 +57,8 @@ impl Default for FeatureParams {
             contrast_threshold: 0.03,
             edge_threshold: 10.0,
             sigma: 1.6,
+            clahe_clip: 2.0,
+            clahe_tiles: 4,
         }
     }
 }
@@ -109,6 +119,7 @@ pub fn roi_mat(frame: &[u8], width: usize, height: usize, stride: usize, roi: &R
 /// SIFT on the ROI.
 pub struct FeatureExtractor {
     sift: Ptr<SIFT>,
+    clahe: Option<Ptr<imgproc::CLAHE>>,
     params: FeatureParams,
     roi: Roi,
 }
@@ -128,7 +139,17 @@ impl FeatureExtractor {
             params.edge_threshold,
             params.sigma,
         )?;
-        Ok(Self { sift, params, roi })
+        if !(params.clahe_clip >= 0.0 && params.clahe_clip.is_finite()) || params.clahe_tiles < 1 {
+            return Err(ObstacleError::InvalidInput(format!("CLAHE clip {} / tiles {} invalid", params.clahe_clip, params.clahe_tiles)));
+        }
+        let clahe = if params.clahe_clip > 0.0 {
+            let tx = params.clahe_tiles;
+            let ty = ((tx as f64 * roi.height as f64 / roi.width.max(1) as f64).round() as i32).max(1);
+            Some(imgproc::create_clahe(params.clahe_clip, Size::new(tx, ty))?)
+        } else {
+            None
+        };
+        Ok(Self { sift, clahe, params, roi })
     }
 
     pub fn roi(&self) -> Roi {
@@ -154,6 +175,14 @@ impl FeatureExtractor {
             &small
         } else {
             roi_img
+        };
+        let mut equalised = Mat::default();
+        let src: &Mat = match self.clahe.as_mut() {
+            Some(c) => {
+                c.apply(src, &mut equalised)?;
+                &equalised
+            }
+            None => src,
         };
         let mut kps = Vector::<KeyPoint>::new();
         let mut descriptors = Mat::default();

@@ -12,7 +12,8 @@
 //! boxes, pillars, trees and walls (photos or tiled textures, random sizes,
 //! tints, placement), and textureless walls; indoor (hall light, gravel floor,
 //! textured back wall) and outdoor (sun, grass, sky, far trees). Each
-//! approach starts 2.4-3.0 m from the obstacle's surface and ends at 0.4 m;
+//! approach starts 2.4-3.0 m from the obstacle's surface and ends at 0.4 m (hover:
+//! at 0.4 m and 0.5 s to contact, so its whole scoring window is flown);
 //! 640×360 at 30 Hz with the simulator's AR.Drone-like frontal lens (92°
 //! diagonal, barrel distortion), sensor noise, exposure drift and a small
 //! attitude wobble.
@@ -299,6 +300,7 @@ enum Scenario {
 /// The outcome of one approach.
 #[derive(Debug, Clone)]
 struct Encounter {
+    index: u64,
     kind: Kind,
     indoor: bool,
     scenario: Scenario,
@@ -308,11 +310,12 @@ struct Encounter {
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
-    /// Evaluated frames, of them "cannot see", while the surface was ≥ 0.5 m away.
+    /// Evaluated frames, of them "cannot see", while the scoring window was
+    /// open (surface ≥ 0.5 m away; hover: ≥ 0.5 s to contact).
     evaluated: usize,
     cannot_see: usize,
     /// Largest expansion scale and its per-interval excess `(s − 1)/Δt`
-    /// (1/s, the inverse time to contact) seen at ≥ 0.5 m: why a miss was missed.
+    /// (1/s, the inverse time to contact) seen then: why a miss was missed.
     max_scale: f64,
     max_inverse_ttc: f64,
     /// (lateral, vertical) zone of Algorithm 7 clears the obstacle.
@@ -480,7 +483,7 @@ impl Worker {
         let mut scene = base.clone();
         scene.obstacles.push(placed.obstacle.clone());
         let mut det = self.detector(cfg)?;
-        let mut e = Encounter { kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zone_clears: None, frames: 0 };
+        let mut e = Encounter { index: i, kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zone_clears: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -493,7 +496,10 @@ impl Worker {
             };
             // Distance from the camera to the (possibly moved) surface.
             let Some(dist) = placed.geom.distance(cam_x + shift, 0.0, alt) else { break };
-            if dist < END_M {
+            // Flight ends at END_M. Hover is scored on the true time to
+            // contact (0.5-1.2 s), which at 0.5 m/s is still open at 0.4 m:
+            // run on until that window has closed too.
+            if dist < END_M && (scenario == Scenario::Flight || dist / speed < 0.5) {
                 break;
             }
             if scenario == Scenario::Hover {
@@ -521,7 +527,11 @@ impl Worker {
                 if (d.detected || d.cannot_see) && dist >= 0.5 {
                     e.flagged_before_half_m = true;
                 }
-                if dist >= 0.5 {
+                let window_open = match scenario {
+                    Scenario::Flight => dist >= 0.5,
+                    Scenario::Hover => dist / speed >= 0.5,
+                };
+                if window_open {
                     e.evaluated += 1;
                     e.cannot_see += usize::from(d.cannot_see);
                     e.max_scale = e.max_scale.max(d.scale);
@@ -746,7 +756,7 @@ pub fn run(o: &Options) -> Result<Value> {
         .iter()
         .filter(|e| !e.success())
         .map(|e| {
-            json!({"type": e.kind.name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
+            json!({"index": e.index, "type": e.kind.name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
                 "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1),
                 "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
         })
@@ -839,4 +849,52 @@ pub fn print_table(v: &Value) {
         f("frame_wall_ms_p50"),
         f("frame_wall_ms_full_image_p50"),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat() -> Surface {
+        Surface::Flat { rgb: [128, 128, 128] }
+    }
+
+    /// The free-zone truth against hand geometry: a 1 m panel 2 m ahead seen
+    /// through the distorted lens.
+    #[test]
+    fn covered_fraction_follows_the_projected_outline() {
+        let w = Worker::new(1).unwrap();
+        let model = w.cam.model();
+        let pose = w.cam.camera_pose(&BodyPose::from_euler(Vector3::new(0.0, 0.0, -1.2), 0.0, 0.0, 0.0));
+        let panel = Obstacle::panel(Vector3::new(2.0, 0.3, 0.0), 0.0, 1.0, 3.0, flat());
+        // The panel's left and right edges at camera height, in distorted pixels.
+        let (ul, v) = model.project_world(&pose, &Vector3::new(2.0, -0.2, -1.2)).unwrap();
+        let (ur, _) = model.project_world(&pose, &Vector3::new(2.0, 0.8, -1.2)).unwrap();
+        assert!(ul < ur && ur - ul > 100.0, "{ul} {ur}");
+        let rect = |x0: f64, x1: f64| Rect { x0, y0: v - 10.0, x1, y1: v + 10.0 };
+        let f = |r: Rect| covered_fraction(model, &pose, &panel, &r).unwrap();
+        assert_eq!(f(rect(ul + 2.0, ur - 2.0)), 1.0);
+        assert_eq!(f(rect(ur + 2.0, ur + 40.0)), 0.0);
+        assert_eq!(f(rect(ul - 40.0, ul - 2.0)), 0.0);
+        let half = f(rect(ul - 50.0, ul + 50.0));
+        assert!((half - 0.5).abs() < 0.05, "{half}");
+        // An empty rectangle has no fraction.
+        assert!(covered_fraction(model, &pose, &panel, &rect(ul, ul)).is_none());
+    }
+
+    #[test]
+    fn rays_hit_cuboid_sides_tree_crowns_not_beside_trunks() {
+        let o = Vector3::new(0.0, 0.0, -1.0);
+        // A box 2-3 m north, east 1-2 m: a ray to its west side hits it.
+        let b = Obstacle::cuboid(Vector3::new(2.5, 1.5, 0.0), 0.0, 1.0, 1.0, 2.0, flat());
+        assert!(ray_hits(&b, &o, &Vector3::new(2.5, 1.2, 0.0)));
+        assert!(!ray_hits(&b, &o, &Vector3::new(2.5, 0.5, 0.0)));
+        // Tree 3 m north, crown radius 1, crown from 2 m up (height 3, half height 0.9).
+        let t = Obstacle::tree(Vector3::new(3.0, 0.0, 0.0), 3.0, 0.1, 1.0, flat(), flat());
+        assert!(!ray_hits(&t, &o, &Vector3::new(3.0, 0.5, 0.0)), "beside the trunk under the crown");
+        assert!(ray_hits(&t, &o, &Vector3::new(3.0, 0.0, 0.0)), "the trunk");
+        assert!(ray_hits(&t, &o, &Vector3::new(3.0, 0.5, -1.1)), "the crown");
+        // Behind the camera does not count.
+        assert!(!ray_hits(&t, &o, &Vector3::new(-3.0, 0.0, 0.0)));
+    }
 }
