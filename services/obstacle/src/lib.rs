@@ -37,6 +37,16 @@
 //!   Eq. 4.2 and the hulls use only its points.
 //! - **Robust statistics.** Eq. 4.5 is a 20 % trimmed mean.
 //!
+//! Both rules equalise the ROI with CLAHE (clip limit 2, 4 × 2 tiles) before
+//! SIFT ([`FeatureParams::clahe_clip`], 0 turns it off). SIFT's contrast
+//! threshold is absolute, so an obstacle whose face is in its own shadow
+//! (outdoors with the sun behind it) or dark against a bright sky kept too few
+//! matched keypoints for a surface of ≥ 8 points: in `vnav bench obstacle`
+//! (120 encounters, seed 1) the detection rate went from 88.0 % to 98.1 %,
+//! outdoor hover approaches from 50 % to 83-100 % per type, with the
+//! textureless walls still all "cannot see" (the clip limit bounds the gain,
+//! and so the noise amplification, on flat surfaces), for about 0.5 ms a frame.
+//!
 //! ## Decisions where the seed is silent
 //!
 //! - Speed: the caller passes the vehicle's speed along the camera axis

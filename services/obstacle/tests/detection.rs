@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 use opencv::core::Mat;
-use vnav_obstacle::{Detection, ObstacleConfig, ObstacleDetector, Rule};
+use vnav_obstacle::{Detection, FeatureParams, ObstacleConfig, ObstacleDetector, Rule};
 
 const S: u64 = 1_000_000_000;
 
@@ -130,6 +130,29 @@ fn textureless_or_dark_view_cannot_see() {
     let dark_b = dim(&sc.render(320.0, 180.0, 195.0, 0.0), 0.02);
     let d = pair(ObstacleConfig::default(), &dark_a, &dark_b, 0.25, Some(1.0));
     assert!(d.cannot_see && !d.detected, "{d:#?}");
+}
+
+/// A face in its own shadow (the sun behind the obstacle, a dark object
+/// against the sky): CLAHE before SIFT keeps it detectable; without it most
+/// keypoints fall under SIFT's absolute contrast threshold.
+#[test]
+fn equalisation_keeps_a_shadowed_obstacle_visible() {
+    let sc = Scene::new("astronaut.png");
+    let a = dim(&sc.render(320.0, 180.0, 150.0, 0.0), 0.12);
+    let b = dim(&sc.render(320.0, 180.0, 195.0, 0.0), 0.12);
+    let with = pair(ObstacleConfig::default(), &a, &b, 0.25, Some(1.0));
+    let plain = ObstacleConfig {
+        features: FeatureParams { clahe_clip: 0.0, ..FeatureParams::default() },
+        ..ObstacleConfig::default()
+    };
+    let without = pair(plain, &a, &b, 0.25, Some(1.0));
+    assert!(with.detected && !with.cannot_see, "{with:#?}");
+    assert!(
+        with.hull_points > 2 * without.hull_points,
+        "hull points with CLAHE {}, without {}",
+        with.hull_points,
+        without.hull_points
+    );
 }
 
 #[test]
