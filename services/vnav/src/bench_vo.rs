@@ -4,14 +4,22 @@
 //! Per flight: vnav-sim's quadcopter (AR.Drone preset, Appendix A physics,
 //! sensors with their noise) flies the waypoints on the autopilot's
 //! position setpoints (a carrot moving along the polyline at the cruise
-//! speed, with velocity feed-forward: ideal control, the benchmark is about
-//! the VO); the `DownCamera` (AR.Drone-like 64° diagonal, mild barrel lens,
+//! speed, braking into and accelerating out of every waypoint at
+//! [`CARROT_ACCEL`], with velocity feed-forward: ideal control, the
+//! benchmark is about the VO); the `DownCamera` (AR.Drone-like 64° diagonal, mild barrel lens,
 //! sensor noise and exposure drift) renders a frame from the true pose at
 //! 30 Hz; each configuration's VO estimates from the same frames. ζ comes
 //! from the simulated ultrasonic range at the first frame; the fused
-//! configuration also gets the sonar altitude and the attitude of a
-//! complementary filter on the simulated IMU (`vnav_vo::euroc::AttitudeFilter`,
-//! yaw from the gyro only). Figures: estimate against the true body
+//! configurations also get the sonar altitude and the attitude, as
+//! `vehicle/state` gives them in the closed loop: the autopilot's attitude
+//! (the simulator's MAVLink `ATTITUDE` is its true attitude; here with
+//! the error of an autopilot's estimator added, white σ = 0.5° on roll and
+//! pitch, 1° on yaw, seeded) and the sonar's range along the body z axis
+//! projected on the vertical with that attitude
+//! ([`vnav_vo::homography::altitude_from_range`]). (A complementary filter
+//! on the raw simulated IMU, `vnav_vo::euroc::AttitudeFilter`, is off by up
+//! to 8° in the 2 m/s turns, where the specific force is not gravity; fused
+//! with that, the VO is worse than without fusion.) Figures: estimate against the true body
 //! position at the frame, in the common world frame (the flights start at
 //! yaw 0 above the origin, which is the VO's world), no alignment.
 //!
@@ -25,6 +33,13 @@
 //!
 //! Time per frame is `VisualOdometry::process` alone on one core
 //! (`opencv::core::set_num_threads(1)`), the first frame excluded.
+//!
+//! Diagnostics (environment, so the command line stays the issue's):
+//! `VNAV_BENCH_VO_CAMERA=ideal` renders with the ideal pinhole camera (no
+//! lens distortion, perfect sensor) instead of the AR.Drone-like one;
+//! `VNAV_BENCH_VO_TRACE=DIR` writes `DIR/<flight>_<config>.csv` per frame
+//! (stamp, truth x y z roll pitch yaw, estimate x y z roll pitch yaw,
+//! status, inliers, sonar).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -39,12 +54,14 @@ use vnav_sim::render::{BodyPose, CameraConfig, DownCamera, LightingPreset, Light
 use vnav_sim::render::world::GroundSpec;
 use vnav_sim::vehicle::Vehicle;
 use vnav_sim::{Sim, SimConfig};
-use vnav_vo::euroc::{AttitudeFilter, ImuEntry};
+use rand_distr::{Distribution, Normal};
+use vnav_vo::euler::wrap_pi;
+use vnav_vo::homography::altitude_from_range;
 use vnav_vo::metrics::{Alignment, TrajectoryFigures, percentile, trajectory_figures};
 use vnav_vo::{AuxMeasurements, CameraModel, GrayImage, Mode, VisualOdometry};
 
 pub const FLIGHTS: [&str; 4] = ["rectangle", "square_wave", "random", "indoor"];
-pub const CONFIGS: [Mode; 4] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast];
+pub const CONFIGS: [Mode; 5] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast, Mode::FastFused];
 
 /// A flight: waypoints (NED, m) with a yaw (rad) each, cruise speed, world.
 #[derive(Debug, Clone)]
@@ -129,20 +146,27 @@ pub fn flight(name: &str) -> Result<Flight> {
     })
 }
 
-/// Carrot on the polyline at arc length `s`: position, unit direction, yaw.
-fn carrot(w: &[([f64; 3], f64)], s: f64) -> (Vector3<f64>, Vector3<f64>, f64, bool) {
+/// The carrot's acceleration (m/s²): it slows into every waypoint and
+/// speeds up out of it, as a pilot flies the seed's polygons. 2 m/s² asks
+/// for ≈ 12° of tilt (a calm flight); an instant 90° turn at 2 m/s made the
+/// simulated autopilot tilt up to its 34° limit at every corner.
+pub const CARROT_ACCEL: f64 = 2.0;
+
+/// Carrot on the polyline at arc length `s`: position, unit direction, yaw,
+/// the distance left to the segment's end, and whether the path is done.
+fn carrot(w: &[([f64; 3], f64)], s: f64) -> (Vector3<f64>, Vector3<f64>, f64, f64, bool) {
     let mut acc = 0.0;
     for p in w.windows(2) {
         let (a, b) = (Vector3::from(p[0].0), Vector3::from(p[1].0));
         let l = (b - a).norm();
         if l > 1e-9 && s <= acc + l {
             let f = (s - acc) / l;
-            return (a + (b - a) * f, (b - a) / l, p[0].1 + f * (p[1].1 - p[0].1), false);
+            return (a + (b - a) * f, (b - a) / l, p[0].1 + f * (p[1].1 - p[0].1), acc + l - s, false);
         }
         acc += l;
     }
     let last = w.last().unwrap();
-    (Vector3::from(last.0), Vector3::zeros(), last.1, true)
+    (Vector3::from(last.0), Vector3::zeros(), last.1, 0.0, true)
 }
 
 /// One simulated frame: what the VO gets and the truth.
@@ -151,8 +175,10 @@ pub struct SimFrame {
     pub pixels: Vec<u8>,
     pub truth: [f64; 3],
     pub truth_euler: [f64; 3],
+    /// The altitude sensor: the sonar range projected on the vertical.
     pub sonar: Option<f64>,
-    pub imu_attitude: vnav_vo::Euler,
+    /// The attitude `vehicle/state` reports.
+    pub attitude: vnav_vo::Euler,
 }
 
 /// Flies `f` and renders the downward camera at 30 Hz and `w`×`h`, handing
@@ -169,11 +195,12 @@ pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: im
     let yaml = cam.to_opencv_yaml();
     let stride = cam.min_stride();
     let period_ns = 1_000_000_000u64 / 30;
-    let mut filter = AttitudeFilter::default();
-    let mut last_imu = u64::MAX;
+    let mut noise = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let (n_tilt, n_yaw) = (Normal::new(0.0, 0.5f64.to_radians())?, Normal::new(0.0, 1f64.to_radians())?);
     let mut frames = 0usize;
     let mut px = vec![0u8; cam.frame_len(stride)];
     let mut s_along = 0.0;
+    let mut speed = 0.0f64;
     let t_settle = 1_000_000_000u64; // hover 1 s before starting the path
     let mut done_since: Option<u64> = None;
     let sp = |p: Vector3<f64>, v: Vector3<f64>, yaw: f64| {
@@ -189,18 +216,18 @@ pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: im
         // Physics at dt up to the frame's instant, setpoints every step.
         while sim.time_ns() < t_frame {
             let now = sim.time_ns();
-            let (p, dir, yaw, end) = carrot(&f.waypoints, s_along);
-            let v = if now >= t_settle && !end { dir * f.speed } else { Vector3::zeros() };
+            let (p, dir, yaw, left, end) = carrot(&f.waypoints, s_along);
+            // Trapezoidal speed: accelerate, cruise, brake into the waypoint
+            // (a creep of 5 cm/s so the carrot always reaches it).
+            if now >= t_settle && !end {
+                speed = (speed + CARROT_ACCEL * sim.dt()).min(f.speed).min((2.0 * CARROT_ACCEL * left).sqrt().max(0.05));
+            } else {
+                speed = 0.0;
+            }
+            let v = dir * speed;
             sim.autopilot_mut().set_offboard_setpoint(sp(p, v, yaw), now)?;
             sim.step();
-            if sim.time_ns() > t_settle {
-                s_along += f.speed * sim.dt();
-            }
-            let imu = sim.sensors().imu;
-            if imu.stamp_ns != last_imu {
-                last_imu = imu.stamp_ns;
-                filter.update(&ImuEntry { stamp_ns: imu.stamp_ns, gyro: imu.gyro, accel: imu.accel });
-            }
+            s_along += speed * sim.dt();
             if end && done_since.is_none() {
                 done_since = Some(now);
             }
@@ -208,13 +235,15 @@ pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: im
         let truth = sim.truth();
         let body = BodyPose { position: truth.position, attitude: truth.attitude };
         cam.render_body(&body, &mut px, stride)?;
+        let e = truth.euler;
+        let attitude = vnav_vo::Euler::new(e.x + n_tilt.sample(&mut noise), e.y + n_tilt.sample(&mut noise), wrap_pi(e.z + n_yaw.sample(&mut noise)));
         let frame = SimFrame {
             stamp_ns: t_frame,
             pixels: std::mem::take(&mut px),
             truth: truth.position.into(),
             truth_euler: truth.euler.into(),
-            sonar: sim.sensors().sonar.range,
-            imu_attitude: filter.euler(),
+            sonar: sim.sensors().sonar.range.map(|r| altitude_from_range(r, &attitude)),
+            attitude,
         };
         on_frame(&yaml, &frame)?;
         px = frame.pixels;
@@ -234,6 +263,7 @@ pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: im
 /// One configuration's VO over a stream of simulated frames.
 pub struct Runner {
     pub mode: Mode,
+    trace: Option<std::io::BufWriter<std::fs::File>>,
     fuse: bool,
     vo: VisualOdometry,
     pub frame_ms: Vec<f64>,
@@ -243,17 +273,28 @@ pub struct Runner {
 }
 
 impl Runner {
-    pub fn new(mode: Mode, camera: &CameraModel) -> Result<Self> {
+    pub fn new(mode: Mode, camera: &CameraModel, flight: &str) -> Result<Self> {
         let cfg = mode.config();
         let fuse = cfg.fusion.enabled;
-        Ok(Self { mode, fuse, vo: VisualOdometry::new(cfg, camera.clone())?, frame_ms: Vec::new(), estimate: Vec::new(), truth: Vec::new(), not_ok: 0 })
+        let trace = match std::env::var_os("VNAV_BENCH_VO_TRACE") {
+            Some(dir) => {
+                let p = Path::new(&dir).join(format!("{flight}_{}.csv", mode.name()));
+                std::fs::create_dir_all(&dir)?;
+                let mut w = std::io::BufWriter::new(std::fs::File::create(&p).with_context(|| p.display().to_string())?);
+                use std::io::Write;
+                writeln!(w, "stamp_ns,tx,ty,tz,troll,tpitch,tyaw,ex,ey,ez,eroll,epitch,eyaw,status,inliers,sonar")?;
+                Some(w)
+            }
+            None => None,
+        };
+        Ok(Self { mode, trace, fuse, vo: VisualOdometry::new(cfg, camera.clone())?, frame_ms: Vec::new(), estimate: Vec::new(), truth: Vec::new(), not_ok: 0 })
     }
 
     pub fn step(&mut self, f: &SimFrame) -> Result<()> {
         let first = self.estimate.is_empty();
         // ζ from the sonar on the first frame for every configuration
         // (Eq. 3.17); later measurements only when fusing.
-        let aux = if self.fuse || first { AuxMeasurements { attitude: self.fuse.then_some(f.imu_attitude), altitude_m: f.sonar } } else { AuxMeasurements::default() };
+        let aux = if self.fuse || first { AuxMeasurements { attitude: self.fuse.then_some(f.attitude), altitude_m: f.sonar } } else { AuxMeasurements::default() };
         let cam = self.vo.camera();
         let img = GrayImage::packed(&f.pixels, cam.width as usize, cam.height as usize)?;
         let t0 = Instant::now();
@@ -263,6 +304,15 @@ impl Runner {
         }
         if e.status != vnav_vo::VoStatus::Ok {
             self.not_ok += 1;
+        }
+        if let Some(w) = &mut self.trace {
+            use std::io::Write;
+            let (t, p, a, b) = (f.truth, e.position_ned, f.truth_euler, e.attitude);
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{}",
+                f.stamp_ns, t[0], t[1], t[2], a[0], a[1], a[2], p[0], p[1], p[2], b.roll, b.pitch, b.yaw, e.status, e.quality.inliers, f.sonar.unwrap_or(f64::NAN)
+            )?;
         }
         self.estimate.push(e.position_ned);
         self.truth.push(f.truth);
@@ -333,10 +383,11 @@ pub fn run(o: &Options) -> Result<Value> {
         let f = flight(name)?;
         let t0 = Instant::now();
         let mut runners: Vec<Runner> = Vec::new();
-        let n = simulate(&f, w, h, false, |yaml, frame| {
+        let ideal = std::env::var("VNAV_BENCH_VO_CAMERA").is_ok_and(|v| v == "ideal");
+        let n = simulate(&f, w, h, ideal, |yaml, frame| {
             if runners.is_empty() {
                 let camera = CameraModel::from_opencv_yaml(yaml)?;
-                runners = o.configs.iter().map(|&m| Runner::new(m, &camera)).collect::<Result<_>>()?;
+                runners = o.configs.iter().map(|&m| Runner::new(m, &camera, name)).collect::<Result<_>>()?;
             }
             runners.iter_mut().try_for_each(|r| r.step(frame))
         })?;

@@ -143,6 +143,35 @@ pub fn altitude_from_pattern(f_px: f64, real_size_m: f64, image_size_px: f64) ->
     Ok(f_px * real_size_m / image_size_px)
 }
 
+/// Altitude above a level ground from an ultrasonic range measured along
+/// the body z axis: `h = r cos φ cos θ` (the range of a tilted vehicle is
+/// `h / (cos φ cos θ)`; at the 26° a 2 m/s turn reaches, 10 % too long,
+/// which would become a 10 % scale error of ζ and of the fused altitude).
+pub fn altitude_from_range(range_m: f64, att: &Euler) -> f64 {
+    range_m * att.roll.cos() * att.pitch.cos()
+}
+
+/// The optical axis in world (NED) axes: `R_cwᵀ e₃`.
+fn optical_axis(pose: &VehiclePose, m: &Mounting) -> Vector3<f64> {
+    (m.r_cb() * pose.r_bw).transpose() * Vector3::z()
+}
+
+/// Where the optical axis meets the ground plane z = 0, when it points
+/// down enough (more than ~6° below the horizon) to meet it nearby.
+pub fn optical_axis_ground_point(pose: &VehiclePose, m: &Mounting) -> Option<Vector3<f64>> {
+    let d = optical_axis(pose, m);
+    (d.z > 0.1 && pose.position.z < 0.0).then(|| pose.position + d * (-pose.position.z / d.z))
+}
+
+/// Moves the camera along its optical axis (attitude and altitude kept)
+/// so that the axis meets the ground at `g`.
+pub fn place_on_optical_axis(pose: &mut VehiclePose, m: &Mounting, g: &Vector3<f64>) {
+    let d = optical_axis(pose, m);
+    if d.z > 0.1 && pose.position.z < 0.0 {
+        pose.position = g + d * (pose.position.z / d.z);
+    }
+}
+
 /// Eq. 3.19, one step: `ⁱH_w = ⁱH_{i−1} · ⁱ⁻¹H_w` (re-scaled to `h₃₃ = 1`
 /// so long chains neither overflow nor underflow).
 pub fn chain(h_frame_to_frame: &Matrix3<f64>, h_world: &Matrix3<f64>) -> Matrix3<f64> {
@@ -217,6 +246,35 @@ pub fn body_velocity(prev: &Vector3<f64>, cur: &Vector3<f64>, r_bw: &Matrix3<f64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pose_is_placed_back_on_the_axis_through_its_ground_point() {
+        let m = Mounting::default();
+        let p = VehiclePose::from_euler(Vector3::new(1.0, 2.0, -1.5), &Euler::new(0.0, 0.0, 0.4));
+        let g = optical_axis_ground_point(&p, &m).unwrap();
+        assert!((g - Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-12, "level: straight below");
+        // Pitched nose-up 10°: the downward axis points aft of the vehicle.
+        let mut q = VehiclePose::from_euler(Vector3::new(1.0, 2.0, -2.0), &Euler::new(0.0, 10f64.to_radians(), 0.0));
+        let g = optical_axis_ground_point(&q, &m).unwrap();
+        assert!((g.x - (1.0 - 2.0 * 10f64.to_radians().tan())).abs() < 1e-12 && (g.y - 2.0).abs() < 1e-12 && g.z.abs() < 1e-12, "{g}");
+        // Level again with the point kept: the camera moves over it.
+        q.r_bw = rotation_from_euler(&Euler::default());
+        place_on_optical_axis(&mut q, &m, &g);
+        assert!((q.position - Vector3::new(g.x, 2.0, -2.0)).norm() < 1e-12, "{}", q.position);
+        // Looking at the horizon: no ground point.
+        let h = VehiclePose::from_euler(Vector3::new(0.0, 0.0, -2.0), &Euler::new(0.0, 89f64.to_radians(), 0.0));
+        assert!(optical_axis_ground_point(&h, &m).is_none());
+    }
+
+    #[test]
+    fn a_tilted_range_is_projected_onto_the_vertical() {
+        let level = altitude_from_range(2.0, &Euler::default());
+        assert!((level - 2.0).abs() < 1e-12);
+        // 2 m above ground, rolled 20° and pitched −10°: the beam is longer.
+        let att = Euler::new(20f64.to_radians(), -10f64.to_radians(), 0.7);
+        let r = 2.0 / (att.roll.cos() * att.pitch.cos());
+        assert!((altitude_from_range(r, &att) - 2.0).abs() < 1e-12);
+    }
     use crate::dlt::transfer;
     use nalgebra::Point2;
 

@@ -19,12 +19,12 @@ use crate::dlt::transfer;
 use crate::euler::{Euler, rotation_from_euler, wrap_pi};
 use crate::features::{DetectorKind, DetectorParams, Detector, Features, detect_describe, mat_from_gray};
 use crate::freak::{Freak, Keypoint};
-use crate::homography::{Mounting, VehiclePose, body_velocity, chain, vehicle_pose_from_homography, world_to_frame_homography};
+use crate::homography::{Mounting, VehiclePose, body_velocity, chain, optical_axis_ground_point, place_on_optical_axis, vehicle_pose_from_homography, world_to_frame_homography};
 use crate::illumination::{Gamma, correct_illumination};
 use crate::matching::{MatchParams, match_symmetric};
 use crate::quality::{FrameCheckParams, FrameDefect, check_frame, frame_stats};
 use crate::ransac::{RansacParams, ransac_homography};
-use crate::tracking::{Pyramid, TrackerParams, track_points};
+use crate::tracking::{Pyramid, TrackerParams, track_points_from};
 use crate::{GrayImage, VoError};
 
 /// Keyframe matching (beyond the seed): match against a keyframe until the
@@ -65,11 +65,14 @@ pub struct FusionParams {
     pub yaw_weight: f64,
     /// Weight of the altitude sensor on z.
     pub altitude_weight: f64,
+    /// Keep the ground point on the optical axis when correcting (moves the
+    /// position with the tilt correction); off = position kept.
+    pub keep_axis_point: bool,
 }
 
 impl Default for FusionParams {
     fn default() -> Self {
-        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.1, altitude_weight: 0.3 }
+        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.1, altitude_weight: 0.3, keep_axis_point: true }
     }
 }
 
@@ -187,6 +190,14 @@ impl VoConfig {
         c.keyframe.min_inliers = 60;
         c
     }
+    /// [`VoConfig::fast`] + IMU/altitude fusion: the configuration to fly
+    /// on (tracking keeps it within a frame period, fusion stops the
+    /// attitude → altitude → scale drift of the chain).
+    pub fn fast_fused() -> Self {
+        let mut c = Self::fast();
+        c.fusion.enabled = true;
+        c
+    }
     /// As [`VoConfig::fast`] but keyframes detected with SIFT at half
     /// resolution (keeps the seed's detector; slower keyframes).
     pub fn fast_sift() -> Self {
@@ -213,10 +224,12 @@ pub enum Mode {
     Fast,
     /// Fast with SIFT keyframes at half size ([`VoConfig::fast_sift`]).
     FastSift,
+    /// Fast + IMU/altitude fusion ([`VoConfig::fast_fused`]).
+    FastFused,
 }
 
 impl Mode {
-    pub const ALL: [Mode; 5] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast, Mode::FastSift];
+    pub const ALL: [Mode; 6] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast, Mode::FastSift, Mode::FastFused];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -225,6 +238,7 @@ impl Mode {
             Mode::Fused => "fused",
             Mode::Fast => "fast",
             Mode::FastSift => "fast_sift",
+            Mode::FastFused => "fast_fused",
         }
     }
 
@@ -236,6 +250,7 @@ impl Mode {
             Mode::Fused => VoConfig::fused(),
             Mode::Fast => VoConfig::fast(),
             Mode::FastSift => VoConfig::fast_sift(),
+            Mode::FastFused => VoConfig::fast_fused(),
         }
     }
 
@@ -252,7 +267,7 @@ impl std::str::FromStr for Mode {
         Mode::ALL
             .into_iter()
             .find(|m| m.name() == s.trim().to_ascii_lowercase().replace('-', "_"))
-            .ok_or_else(|| VoError::InvalidInput(format!("unknown VO mode `{s}` (seed | keyframe | fused | fast | fast_sift)")))
+            .ok_or_else(|| VoError::InvalidInput(format!("unknown VO mode `{s}` (seed | keyframe | fused | fast | fast_sift | fast_fused)")))
     }
 }
 
@@ -330,6 +345,8 @@ struct Reference {
     first_inliers: Option<usize>,
     /// Tracking: keyframe point index, current position in the last frame.
     tracks: Vec<(usize, Point2<f32>)>,
+    /// Tracking: homography reference → last accepted frame.
+    h_last: Matrix3<f64>,
 }
 
 /// What a successful frame-to-reference step found.
@@ -357,7 +374,12 @@ pub struct VisualOdometry {
     degraded_run: u32,
     frame_index: u64,
     buf: Vec<u8>,
-    prev_pyramid: Option<Pyramid>,
+    /// Tracking: the keyframe's pyramid (the template of every track, so a
+    /// track's error does not random-walk from frame to frame).
+    key_pyramid: Option<Pyramid>,
+    /// Tracking: image motion last frame → this frame, the prediction for
+    /// the next (constant velocity in the image).
+    step_motion: Matrix3<f64>,
 }
 
 fn pts(kps: &[Keypoint], idx: impl Iterator<Item = usize>) -> Vec<Point2<f64>> {
@@ -392,7 +414,8 @@ impl VisualOdometry {
             degraded_run: 0,
             frame_index: 0,
             buf: Vec::new(),
-            prev_pyramid: None,
+            key_pyramid: None,
+            step_motion: Matrix3::identity(),
         })
     }
 
@@ -424,7 +447,8 @@ impl VisualOdometry {
         self.pose = None;
         self.last_stamp = None;
         self.degraded_run = 0;
-        self.prev_pyramid = None;
+        self.key_pyramid = None;
+        self.step_motion = Matrix3::identity();
     }
 
     fn hold(&mut self, stamp_ns: u64, reason: DegradeReason, quality: Quality) -> VoEstimate {
@@ -434,7 +458,8 @@ impl VisualOdometry {
             // Re-initialise from the held pose at the next good frame.
             self.reference = None;
             self.previous = None;
-            self.prev_pyramid = None;
+            self.key_pyramid = None;
+            self.step_motion = Matrix3::identity();
         }
         let p = self.pose.unwrap_or(VehiclePose { position: Vector3::zeros(), r_bw: Matrix3::identity() });
         VoEstimate {
@@ -538,9 +563,10 @@ impl VisualOdometry {
             }
             let h_world = world_to_frame_homography(&self.k, &self.config.mounting, &pose);
             let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks });
+            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
             self.previous = None;
-            self.prev_pyramid = pyramid;
+            self.key_pyramid = pyramid;
+            self.step_motion = Matrix3::identity();
             self.pose = Some(pose);
             self.last_stamp = Some(stamp_ns);
             self.degraded_run = 0;
@@ -621,6 +647,13 @@ impl VisualOdometry {
         if self.config.fusion.enabled {
             let fp = &self.config.fusion;
             let mut changed = false;
+            // What the image fixes best is the ground point on the optical
+            // axis; tilt trades against translation (a pitch error δθ of
+            // the decomposition comes with a position error ≈ ζ δθ). So the
+            // correction keeps that point and moves the camera along the
+            // corrected axis: correcting the tilt then also corrects the
+            // position error that came with it.
+            let centre = optical_axis_ground_point(&pose, &self.config.mounting);
             if let Some(att) = aux.attitude {
                 let e = pose.euler();
                 let blend = |v: f64, m: f64, w: f64| wrap_pi(v + w * wrap_pi(m - v));
@@ -631,6 +664,11 @@ impl VisualOdometry {
             if let Some(a) = aux.altitude_m.filter(|a| *a > 0.0) {
                 pose.position.z += fp.altitude_weight * (-a - pose.position.z);
                 changed = true;
+            }
+            if changed && fp.keep_axis_point
+                && let Some(g) = centre
+            {
+                place_on_optical_axis(&mut pose, &self.config.mounting, &g);
             }
             if changed {
                 // Re-anchor the chain on the fused pose (Eq. 3.16) ...
@@ -669,20 +707,20 @@ impl VisualOdometry {
                     None => detect_describe(&mut self.detector, &self.freak, mat, img)?,
                 };
                 let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-                self.reference = Some(Reference { features, h_world, first_inliers: None, tracks });
+                self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
                 self.previous = None;
                 new_reference = true;
             } else if let Some(f) = cur_features.take() {
-                self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new() });
+                self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             }
         } else {
             // Seed: F_{i−1} ← F_i.
             let features = cur_features.take().unwrap_or_default();
-            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new() });
+            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             new_reference = true;
         }
-        if tracking {
-            self.prev_pyramid = pyramid;
+        if tracking && new_reference {
+            self.key_pyramid = pyramid;
         }
         let e = pose.euler();
         Ok(Ok(VoEstimate {
@@ -760,10 +798,17 @@ impl VisualOdometry {
     }
 
     fn fit_tracked(&mut self, pyr: &Pyramid, quality: &mut Quality) -> Result<StepFit, DegradeReason> {
-        let Some(prev) = self.prev_pyramid.as_ref() else { return Err(DegradeReason::TooFewMatches) };
+        let Some(key) = self.key_pyramid.as_ref() else { return Err(DegradeReason::TooFewMatches) };
         let reference = self.reference.as_ref().unwrap();
-        let prev_pts: Vec<Point2<f32>> = reference.tracks.iter().map(|t| t.1).collect();
-        let tracked = track_points(prev, pyr, &prev_pts, &self.config.tracking.tracker);
+        // Keyframe → this frame directly (template = keyframe), starting
+        // from the last position moved by the last frame-to-frame motion.
+        let key_pts: Vec<Point2<f32>> = reference.tracks.iter().map(|t| reference.features.keypoints[t.0]).map(|k| Point2::new(k.x, k.y)).collect();
+        let guesses: Vec<Point2<f32>> = reference
+            .tracks
+            .iter()
+            .map(|t| transfer(&self.step_motion, &Point2::new(t.1.x as f64, t.1.y as f64)).map_or(t.1, |q| Point2::new(q.x as f32, q.y as f32)))
+            .collect();
+        let tracked = track_points_from(key, pyr, &key_pts, Some(&guesses), &self.config.tracking.tracker);
         let mut kept = Vec::with_capacity(tracked.len());
         for (t, p) in reference.tracks.iter().zip(tracked) {
             if let Some(p) = p {
@@ -786,7 +831,12 @@ impl VisualOdometry {
         self.check_fit(&r.h, n, r.inlier_count, r.rms_error_px)?;
         // Commit; drop the tracks RANSAC rejected: they drifted or hit a
         // non-planar point, and would only slow the next frames.
-        self.reference.as_mut().unwrap().tracks = kept.into_iter().zip(&r.inliers).filter(|(_, i)| **i).map(|(t, _)| t).collect();
+        let reference = self.reference.as_mut().unwrap();
+        reference.tracks = kept.into_iter().zip(&r.inliers).filter(|(_, i)| **i).map(|(t, _)| t).collect();
+        if let Some(inv) = reference.h_last.try_inverse() {
+            self.step_motion = r.h * inv;
+        }
+        reference.h_last = r.h;
         Ok(StepFit { h: r.h, matches: n, inliers: r.inlier_count, rms: r.rms_error_px, features: n })
     }
 }

@@ -27,6 +27,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::euler::Euler;
+use crate::homography::altitude_from_range;
 use crate::pipeline::{AuxMeasurements, Mode, VisualOdometry, VoConfig, VoEstimate};
 use crate::{CameraModel, GrayImage, VoError};
 
@@ -123,12 +124,16 @@ impl VoService {
     /// re-initialisation, fusion), the IMU attitude when fusing.
     pub fn on_state(&mut self, s: &StateSample) {
         let valid = |a: Option<f64>| a.filter(|a| a.is_finite() && *a > 0.0);
-        self.aux.altitude_m = match self.altitude_source {
-            AltitudeSource::Sonar => valid(s.altitude_sonar_m),
-            AltitudeSource::Baro => valid(s.altitude_baro_m),
-            AltitudeSource::Auto => valid(s.altitude_sonar_m).or(valid(s.altitude_baro_m)),
-        };
         let a = s.attitude;
+        let level = a.roll.is_finite() && a.pitch.is_finite();
+        // The sonar measures along the body z axis: projected on the
+        // vertical with the state's attitude (a baro altitude is vertical).
+        let sonar = valid(s.altitude_sonar_m).map(|r| if level { altitude_from_range(r, &a) } else { r });
+        self.aux.altitude_m = match self.altitude_source {
+            AltitudeSource::Sonar => sonar,
+            AltitudeSource::Baro => valid(s.altitude_baro_m),
+            AltitudeSource::Auto => sonar.or(valid(s.altitude_baro_m)),
+        };
         self.aux.attitude = if self.fuse && a.roll.is_finite() && a.pitch.is_finite() && a.yaw.is_finite() { Some(a) } else { None };
     }
 
@@ -190,7 +195,8 @@ mod tests {
         assert_eq!(s.aux().altitude_m, Some(2.5));
         assert_eq!(s.aux().attitude, Some(att));
         s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(1.2), altitude_baro_m: Some(2.5) });
-        assert_eq!(s.aux().altitude_m, Some(1.2));
+        // The sonar's range along the tilted body z, projected on the vertical.
+        assert!((s.aux().altitude_m.unwrap() - 1.2 * 0.1f64.cos() * 0.2f64.cos()).abs() < 1e-12);
         let mut s = VoService::new(VoConfig::seed(), cam, AltitudeSource::Sonar).unwrap();
         s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(-1.0), altitude_baro_m: Some(2.5) });
         assert_eq!(s.aux().altitude_m, None, "invalid sonar, baro not selected");

@@ -135,6 +135,15 @@ fn sample_window(img: &[f32], w: usize, h: usize, cx: f32, cy: f32, r: usize, ou
 
 /// Tracks `points` (pixels of `prev`) into `next`; `None` for lost points.
 pub fn track_points(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>], p: &TrackerParams) -> Vec<Option<Point2<f32>>> {
+    track_points_from(prev, next, points, None, p)
+}
+
+/// As [`track_points`], starting each search at `guesses[i]` (pixels of
+/// `next`, e.g. predicted by the last frame-to-frame motion) instead of at
+/// the point itself: the pyramid then only has to absorb the prediction's
+/// error, not the whole image motion (tens of pixels per frame at 2 m/s
+/// and 1.5 m, more than a 3-level 11×11 pyramid reliably covers).
+pub fn track_points_from(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>], guesses: Option<&[Point2<f32>]>, p: &TrackerParams) -> Vec<Option<Point2<f32>>> {
     let nl = prev.levels.len().min(next.levels.len());
     let hw = p.half_window;
     let r = hw as isize;
@@ -145,8 +154,11 @@ pub fn track_points(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>], p: &
     let mut tgy = vec![0f32; npx];
     points
         .iter()
-        .map(|pt| {
-            let mut g = (0f32, 0f32);
+        .enumerate()
+        .map(|(i, pt)| {
+            // Initial displacement in the coarsest level's pixels.
+            let top = 1.0 / (1u32 << (nl.max(1) - 1)) as f32;
+            let mut g = guesses.and_then(|gs| gs.get(i)).map_or((0f32, 0f32), |q| ((q.x - pt.x) * top, (q.y - pt.y) * top));
             let mut residual = 0f32;
             for l in (0..nl).rev() {
                 let (lp, ln) = (&prev.levels[l], &next.levels[l]);
@@ -225,6 +237,15 @@ mod tests {
             let q = q.expect("tracked");
             assert!((q.x - p.x - 3.4).abs() < 0.1 && (q.y - p.y + 2.2).abs() < 0.1, "{p} -> {q}");
         }
+        // A guess near the answer gives the same answer; one 40 px off
+        // (beyond the pyramid's reach from the point itself) still converges
+        // when the guess is within reach.
+        let far: Vec<u8> = (0..w * h).map(|i| f((i % w) as f32 - 40.4, (i / w) as f32 + 2.2).round() as u8).collect();
+        let pfar = Pyramid::new(&GrayImage::packed(&far, w, h).unwrap(), 3);
+        let p0 = [Point2::new(40.0f32, 50.0)];
+        let guess = [Point2::new(79.0f32, 48.5)];
+        let q = track_points_from(&pa, &pfar, &p0, Some(&guess), &TrackerParams::default())[0].expect("tracked from the guess");
+        assert!((q.x - 80.4).abs() < 0.1 && (q.y - 47.8).abs() < 0.1, "{q}");
         // A flat image cannot be tracked.
         let flat = vec![100u8; w * h];
         let pf = Pyramid::new(&GrayImage::packed(&flat, w, h).unwrap(), 3);
