@@ -60,8 +60,6 @@ use vnav_vo::homography::altitude_from_range;
 use vnav_vo::metrics::{Alignment, TrajectoryFigures, percentile, trajectory_figures};
 use vnav_vo::{AuxMeasurements, CameraModel, GrayImage, Mode, VisualOdometry};
 
-pub const FLIGHTS: [&str; 4] = ["rectangle", "square_wave", "random", "indoor"];
-pub const CONFIGS: [Mode; 5] = [Mode::Seed, Mode::Keyframe, Mode::Fused, Mode::Fast, Mode::FastFused];
 
 /// A flight: waypoints (NED, m) with a yaw (rad) each, cruise speed, world.
 #[derive(Debug, Clone)]

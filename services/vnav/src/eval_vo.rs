@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! vnav eval vo <folder> [--calib YAML] [--initial-altitude M]
-//!              [--config seed|keyframe|fused|fast|fast_sift] [--out CSV]
+//!              [--config seed|keyframe|fused|fast|fast_sift|fast_fused] [--out CSV]
 //! ```
 //!
 //! * `<folder>` holds `mav0/` (or is it); frames `mav0/cam0/data.csv` +
@@ -22,8 +22,8 @@
 //!   the frame's time, after a rigid alignment (the sequence's world frame
 //!   is its own, e.g. EuRoC's z-up Vicon frame; no scale is fitted).
 //!
-//! The EuRoC reader is `vnav_vo::euroc` (vnav-camera's `euroc` module was
-//! not there yet when this was written).
+//! The EuRoC reader is `vnav_camera::euroc` (the workspace's one reader,
+//! also behind `vnav-camera`'s `euroc:` source and `vnav sim export`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -32,7 +32,8 @@ use anyhow::{Context, Result, bail};
 use opencv::prelude::*;
 use opencv::imgcodecs;
 use serde::Serialize;
-use vnav_vo::euroc::{AttitudeFilter, parse_cam_csv, parse_imu_csv, parse_truth_csv, truth_position_at};
+use vnav_camera::euroc::{EurocError, EurocSequence};
+use vnav_vo::attitude::AttitudeFilter;
 use vnav_vo::metrics::{Alignment, TrajectoryFigures, percentile, trajectory_figures};
 use vnav_vo::{AuxMeasurements, CameraModel, GrayImage, Mode, VisualOdometry, VoStatus};
 
@@ -55,39 +56,27 @@ pub struct EvalResult {
     pub csv: PathBuf,
 }
 
-fn mav0(folder: &Path) -> Result<PathBuf> {
-    for c in [folder.join("mav0"), folder.to_path_buf()] {
-        if c.join("cam0/data.csv").is_file() {
-            return Ok(c);
-        }
-    }
-    bail!("{}: no mav0/cam0/data.csv (EuRoC layout expected)", folder.display())
-}
-
 pub fn run(o: &Options) -> Result<EvalResult> {
-    let mav = mav0(&o.folder)?;
+    let seq = match EurocSequence::open(&o.folder) {
+        Ok(s) => s,
+        Err(e @ (EurocError::NotASequence(_) | EurocError::NotFound(_))) => bail!("{e} (EuRoC layout expected)"),
+        Err(e) => return Err(e.into()),
+    };
     let calib = match &o.calib {
         Some(c) => c.clone(),
-        None => [mav.join("cam0/calib.yaml"), mav.join("cam0/camera.yaml"), o.folder.join("calib.yaml")]
+        None => [seq.cam_dir.join("calib.yaml"), seq.cam_dir.join("camera.yaml"), o.folder.join("calib.yaml")]
             .into_iter()
             .find(|p| p.is_file())
-            .with_context(|| format!("no calibration: give --calib or put calib.yaml in {}", mav.join("cam0").display()))?,
+            .with_context(|| format!("no calibration: give --calib or put calib.yaml in {}", seq.cam_dir.display()))?,
     };
     let text = std::fs::read_to_string(&calib).with_context(|| format!("cannot read {}", calib.display()))?;
     let camera = CameraModel::from_opencv_yaml(&text).with_context(|| format!("calibration {}", calib.display()))?;
     let Some(zeta) = o.initial_altitude else { bail!("--initial-altitude M is required (the altitude of the first frame)") };
-    let cams = parse_cam_csv(&std::fs::read_to_string(mav.join("cam0/data.csv"))?).context("cam0/data.csv")?;
+    let (cams, imu) = (&seq.frames, &seq.imu);
     if cams.is_empty() {
-        bail!("cam0/data.csv lists no frames");
+        bail!("{} lists no frames", seq.cam_dir.join("data.csv").display());
     }
-    let imu = match std::fs::read_to_string(mav.join("imu0/data.csv")) {
-        Ok(t) => parse_imu_csv(&t).context("imu0/data.csv")?,
-        Err(_) => Vec::new(),
-    };
-    let truth = match std::fs::read_to_string(mav.join("state_groundtruth_estimate0/data.csv")) {
-        Ok(t) => Some(parse_truth_csv(&t).context("state_groundtruth_estimate0/data.csv")?),
-        Err(_) => None,
-    };
+    let has_truth = !seq.ground_truth.is_empty();
     let mut cfg = o.mode.config();
     cfg.initial_altitude_m = Some(zeta);
     let mut vo: Option<VisualOdometry> = None;
@@ -99,8 +88,8 @@ pub fn run(o: &Options) -> Result<EvalResult> {
     let (mut times, mut est, mut tru) = (Vec::new(), Vec::new(), Vec::new());
     let mut degraded = 0;
     let bar = indicatif::ProgressBar::new(cams.len() as u64);
-    for c in &cams {
-        let path = mav.join("cam0/data").join(&c.file);
+    for c in cams {
+        let path = &c.path;
         let img = imgcodecs::imread(&*path.to_string_lossy(), imgcodecs::IMREAD_GRAYSCALE)?;
         if img.empty() {
             bail!("cannot read frame {}", path.display());
@@ -115,7 +104,8 @@ pub fn run(o: &Options) -> Result<EvalResult> {
             vo = Some(VisualOdometry::new(cfg.clone(), cam)?);
         }
         while imu_i < imu.len() && imu[imu_i].stamp_ns <= c.stamp_ns {
-            filter.update(&imu[imu_i]);
+            let r = &imu[imu_i];
+            filter.update(r.stamp_ns, r.gyro, r.accel);
             imu_i += 1;
         }
         let aux = AuxMeasurements { attitude: (imu_i > 0).then(|| filter.euler()), altitude_m: None };
@@ -130,16 +120,16 @@ pub fn run(o: &Options) -> Result<EvalResult> {
         let p = e.position_ned;
         let a = e.attitude;
         w.write_record([c.stamp_ns.to_string(), p[0].to_string(), p[1].to_string(), p[2].to_string(), a.roll.to_string(), a.pitch.to_string(), a.yaw.to_string(), format!("{ms:.3}"), e.quality.inliers.to_string()])?;
-        if let Some(t) = truth.as_ref().and_then(|t| truth_position_at(t, c.stamp_ns)) {
+        if let Some(t) = seq.ground_truth_at(c.stamp_ns) {
             est.push(p);
-            tru.push(t);
+            tru.push(t.position);
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
     w.flush()?;
-    let figures = match &truth {
-        Some(_) if est.len() >= 3 => Some(trajectory_figures(&est, &tru, Alignment::Rigid)?),
+    let figures = match has_truth {
+        true if est.len() >= 3 => Some(trajectory_figures(&est, &tru, Alignment::Rigid)?),
         _ => None,
     };
     Ok(EvalResult { frames: cams.len(), degraded, frame_ms_p50: percentile(&times[1.min(times.len())..], 0.5), frame_ms_p99: percentile(&times[1.min(times.len())..], 0.99), figures, csv: out })
@@ -163,33 +153,28 @@ pub fn print(o: &Options, r: &EvalResult) {
 
 /// Writes a short EuRoC-layout sequence rendered by the simulator's
 /// `DownCamera` (ideal pinhole, `w`×`h`) along `poses` (NED position, yaw)
-/// at 30 Hz, with its calibration and ground truth. For tests and demos.
+/// at 30 Hz, with its calibration and ground truth. For tests.
+#[cfg(test)]
 pub fn write_rendered_sequence(dir: &Path, w: u32, h: u32, poses: &[([f64; 3], f64)]) -> Result<()> {
     use std::sync::Arc;
+    use vnav_camera::euroc::{EurocWriter, GroundTruthRow};
+    use vnav_camera::{Image, PixelFormat};
     use vnav_sim::render::{BodyPose, CameraConfig, DownCamera, Scene, World};
-    use vnav_vo::euroc::{CamEntry, TruthEntry, write_cam_csv, write_truth_csv};
     let world = World::from_toml("[ground]\ntexture = \"gravel.png\"\nm_per_px = 0.004\n")?;
     let scene = Arc::new(Scene::from_world(&world, &vnav_sim::render::asset_dir())?);
     let mut cam = DownCamera::new(&CameraConfig::ideal(w, h, 60.0), scene)?;
-    let data = dir.join("mav0/cam0/data");
-    std::fs::create_dir_all(&data)?;
-    std::fs::create_dir_all(dir.join("mav0/state_groundtruth_estimate0"))?;
-    std::fs::write(dir.join("mav0/cam0/calib.yaml"), cam.to_opencv_yaml())?;
-    let (mut cams, mut truth) = (Vec::new(), Vec::new());
+    let mut out = EurocWriter::create(dir)?;
+    out.write_calibration(&cam.to_opencv_yaml(), 30.0)?;
     let mut px = vec![0u8; (w * h) as usize];
     for (i, (p, yaw)) in poses.iter().enumerate() {
         let t = 1_000_000_000 + i as u64 * 33_333_333;
         let body = BodyPose::from_euler(nalgebra::Vector3::from(*p), 0.0, 0.0, *yaw);
         cam.render_body(&body, &mut px, w as usize)?;
-        let m = opencv::core::Mat::new_rows_cols_with_data(h as i32, w as i32, &px)?.try_clone()?;
-        let file = format!("{t}.png");
-        imgcodecs::imwrite_def(&*data.join(&file).to_string_lossy(), &m)?;
-        cams.push(CamEntry { stamp_ns: t, file });
+        out.write_frame(t, &Image::new(w, h, PixelFormat::Gray8, px.clone()).map_err(anyhow::Error::msg)?)?;
         let q = body.attitude;
-        truth.push(TruthEntry { stamp_ns: t, position: *p, quaternion: [q.w, q.i, q.j, q.k] });
+        out.write_ground_truth(&GroundTruthRow { stamp_ns: t, position: *p, attitude_wxyz: [q.w, q.i, q.j, q.k], velocity: None, gyro_bias: None, accel_bias: None })?;
     }
-    std::fs::write(dir.join("mav0/cam0/data.csv"), write_cam_csv(&cams))?;
-    std::fs::write(dir.join("mav0/state_groundtruth_estimate0/data.csv"), write_truth_csv(&truth))?;
+    out.finish()?;
     Ok(())
 }
 

@@ -20,7 +20,7 @@
 //! | [`pattern`] | ζ from a chessboard (homography) and Eq. 3.18 | Eq. 3.18 |
 //! | [`tracking`] | pyramidal Lucas-Kanade (fast configuration) | beyond |
 //! | [`pipeline`] | Algorithm 1, keyframes, fusion, configs | Alg. 1 |
-//! | [`euroc`] | EuRoC-layout CSV parsing (cam0, imu0, ground truth) | tools |
+//! | [`attitude`] | complementary attitude filter on raw IMU samples | tools |
 //! | [`metrics`] | trajectory figures: ATE, drift, final error | benchmark |
 //! | [`service`] | the `vnav-vo` service: config, frame-size adaptation, state | service |
 //!
@@ -111,11 +111,12 @@
 //!   pixels in place; colour/JPEG converted to gray) + `vehicle/state`
 //!   (sonar/baro altitude, IMU attitude when fusing) → `vo/pose` per frame
 //!   with the frame's seq and stamp. Config `deploy/config/vo.toml`.
-//! * `vnav eval vo` scores any EuRoC-layout sequence ([`euroc`],
+//! * `vnav eval vo` scores any EuRoC-layout sequence (read by
+//!   `vnav_camera::euroc`, the one EuRoC reader; IMU attitude by [`attitude`];
 //!   [`metrics`] with a rigid alignment: a recording's world frame is its
 //!   own); `vnav bench vo` flies the seed's flights in lock-step simulation
 //!   ([`metrics`] without alignment: the VO's world is the simulator's).
-//! * [`Mode`] names the presets (`seed | keyframe | fused | fast | fast_sift`).
+//! * [`Mode`] names the presets (`seed | keyframe | fused | fast | fast_sift | fast_fused`).
 
 //! ## Measured (release, `tests/bench.rs`, 150-frame synthetic 6 m flight
 //! at 30 Hz over gravel, 2.0-2.4 m, 40° yaw; machine loaded by other builds,
@@ -134,10 +135,10 @@
 //! symmetric matching 900×900 9-21 ms, LK 400 points 4.7 ms, pyramid
 //! 0.6-1.2 ms, illumination 0.25 ms, frame checks 0.2 ms.
 
+pub mod attitude;
 pub mod camera;
 pub mod dlt;
 pub mod euler;
-pub mod euroc;
 pub mod features;
 pub mod freak;
 mod freak_pairs;
