@@ -17,7 +17,7 @@
 //! pitch, 1° on yaw, seeded) and the sonar's range along the body z axis
 //! projected on the vertical with that attitude
 //! ([`vnav_vo::homography::altitude_from_range`]). (A complementary filter
-//! on the raw simulated IMU, `vnav_vo::euroc::AttitudeFilter`, is off by up
+//! on the raw simulated IMU, `vnav_vo::attitude::AttitudeFilter`, is off by up
 //! to 8° in the 2 m/s turns, where the specific force is not gravity; fused
 //! with that, the VO is worse than without fusion.) Figures: estimate against the true body
 //! position at the frame, in the common world frame (the flights start at

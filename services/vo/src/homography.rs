@@ -253,10 +253,10 @@ mod tests {
         let p = VehiclePose::from_euler(Vector3::new(1.0, 2.0, -1.5), &Euler::new(0.0, 0.0, 0.4));
         let g = optical_axis_ground_point(&p, &m).unwrap();
         assert!((g - Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-12, "level: straight below");
-        // Pitched nose-up 10°: the downward axis points aft of the vehicle.
+        // Pitched nose-up 10°: the belly, and the downward axis, face forward.
         let mut q = VehiclePose::from_euler(Vector3::new(1.0, 2.0, -2.0), &Euler::new(0.0, 10f64.to_radians(), 0.0));
         let g = optical_axis_ground_point(&q, &m).unwrap();
-        assert!((g.x - (1.0 - 2.0 * 10f64.to_radians().tan())).abs() < 1e-12 && (g.y - 2.0).abs() < 1e-12 && g.z.abs() < 1e-12, "{g}");
+        assert!((g.x - (1.0 + 2.0 * 10f64.to_radians().tan())).abs() < 1e-12 && (g.y - 2.0).abs() < 1e-12 && g.z.abs() < 1e-12, "{g}");
         // Level again with the point kept: the camera moves over it.
         q.r_bw = rotation_from_euler(&Euler::default());
         place_on_optical_axis(&mut q, &m, &g);

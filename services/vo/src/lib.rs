@@ -95,15 +95,28 @@
 //!   overlap < 60 %, inliers < 40 or < 50 % of the first match; falls back
 //!   to the previous frame when the keyframe match fails.
 //! * `fusion`: complementary blend towards IMU roll/pitch (0.9), yaw (0.1)
-//!   and altitude (0.3), then the current and the reference world
+//!   and altitude (0.3), keeping the ground point on the optical axis (the
+//!   camera moves along the corrected axis: a tilt error of the
+//!   decomposition comes with a position error ≈ ζ·δθ, and correcting one
+//!   corrects the other); then the current and the reference world
 //!   homographies are rebuilt from the fused pose, so the correction stops
 //!   the drift of the chain (a 20 % wrong ζ: final error 0.59 m → 0.04 m).
+//!   Without it the chain's tilt error turns into altitude drift when
+//!   moving (dz ≈ δθ·dx), and the altitude error into scale: that, not the
+//!   camera model, was the several-% error on the rendered flights.
+//!   A sonar range is projected on the vertical first
+//!   ([`homography::altitude_from_range`], `r cos φ cos θ`).
 //! * `tracking` (`VoConfig::fast()`): keyframe corners (Shi-Tomasi, ≤ 400,
-//!   300 tracked) followed frame to frame by our own pyramidal Lucas-Kanade
+//!   300 tracked) found in every frame by our own pyramidal Lucas-Kanade
 //!   (3 levels, 11×11 window; the workspace's OpenCV has no `video`
-//!   module, so no `calcOpticalFlowPyrLK`), homography keyframe → frame from
-//!   the tracks by the same RANSAC; FREAK + detection only on keyframes.
-//!   `VoConfig::fast_sift()` does the same with SIFT at half resolution.
+//!   module, so no `calcOpticalFlowPyrLK`) with the keyframe as template
+//!   (a track's error does not random-walk from frame to frame), each
+//!   search started at the last position moved by the last frame-to-frame
+//!   homography (≈ 30 px a frame at 2 m/s and 1.5 m, beyond the pyramid's
+//!   reach from zero); homography keyframe → frame from the tracks by the
+//!   same RANSAC; FREAK + detection only on keyframes.
+//!   `VoConfig::fast_sift()` does the same with SIFT at half resolution;
+//!   `VoConfig::fast_fused()` is `fast` + fusion, the configuration to fly.
 //!
 //! ## Service and tools
 //!

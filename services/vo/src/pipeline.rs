@@ -86,11 +86,16 @@ pub struct TrackingParams {
     pub tracker: TrackerParams,
     /// Keypoints of a keyframe that are tracked (strongest first).
     pub max_tracks: usize,
+    /// Template of the tracks: the keyframe (true: a track's error does
+    /// not accumulate from frame to frame) or the previous frame (false:
+    /// more robust to fast rotation, whose appearance change a translating
+    /// 11×11 window does not model, but each frame adds its error).
+    pub keyframe_template: bool,
 }
 
 impl Default for TrackingParams {
     fn default() -> Self {
-        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300 }
+        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300, keyframe_template: true }
     }
 }
 
@@ -374,8 +379,9 @@ pub struct VisualOdometry {
     degraded_run: u32,
     frame_index: u64,
     buf: Vec<u8>,
-    /// Tracking: the keyframe's pyramid (the template of every track, so a
-    /// track's error does not random-walk from frame to frame).
+    /// Tracking: the pyramid of the tracks' template, the keyframe's (so a
+    /// track's error does not random-walk from frame to frame) or, with
+    /// `keyframe_template` off, the previous frame's.
     key_pyramid: Option<Pyramid>,
     /// Tracking: image motion last frame → this frame, the prediction for
     /// the next (constant velocity in the image).
@@ -719,7 +725,7 @@ impl VisualOdometry {
             self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             new_reference = true;
         }
-        if tracking && new_reference {
+        if tracking && (new_reference || !self.config.tracking.keyframe_template) {
             self.key_pyramid = pyramid;
         }
         let e = pose.euler();
@@ -802,7 +808,11 @@ impl VisualOdometry {
         let reference = self.reference.as_ref().unwrap();
         // Keyframe → this frame directly (template = keyframe), starting
         // from the last position moved by the last frame-to-frame motion.
-        let key_pts: Vec<Point2<f32>> = reference.tracks.iter().map(|t| reference.features.keypoints[t.0]).map(|k| Point2::new(k.x, k.y)).collect();
+        let key_pts: Vec<Point2<f32>> = if self.config.tracking.keyframe_template {
+            reference.tracks.iter().map(|t| reference.features.keypoints[t.0]).map(|k| Point2::new(k.x, k.y)).collect()
+        } else {
+            reference.tracks.iter().map(|t| t.1).collect()
+        };
         let guesses: Vec<Point2<f32>> = reference
             .tracks
             .iter()

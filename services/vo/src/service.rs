@@ -7,7 +7,7 @@
 //!
 //! ```toml
 //! calibration = "deploy/config/down_camera.yaml"  # OpenCV YAML, required
-//! mode = "fused"          # seed | keyframe | fused | fast | fast_sift
+//! mode = "fast_fused"     # seed | keyframe | fused | fast | fast_sift | fast_fused
 //! opencv_threads = 1      # 0 = OpenCV's default
 //! altitude = "auto"       # sonar | baro | auto (sonar when in range, else baro)
 //! [vo]                    # overrides of the mode's preset (any VoConfig field)

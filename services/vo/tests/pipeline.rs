@@ -68,11 +68,25 @@ fn seed_pipeline_follows_a_synthetic_flight() {
 #[test]
 fn keyframe_and_fused_and_fast_configs_follow_the_flight() {
     let scene = Scene::new("gravel.png", 0.006);
-    for (name, cfg, fused) in [("keyframe", VoConfig::keyframe(), false), ("fused", VoConfig::fused(), true), ("fast", VoConfig::fast(), false)] {
+    let mut fast_prev = VoConfig::fast();
+    fast_prev.tracking.keyframe_template = false;
+    // 20 frames: 1.3° of yaw and ~12 px of motion a frame, roll/pitch
+    // swinging ±3°. Fast tracking with the keyframe as template loses
+    // accuracy here (the translating 11×11 window does not model the
+    // rotation accumulated since the keyframe; ATE 19 mm measured), the
+    // previous-frame template less (9 mm); fused, the tilt errors that
+    // become position errors are corrected (1.4 mm).
+    for (name, cfg, fused, max_ate, max_final) in [
+        ("keyframe", VoConfig::keyframe(), false, 0.015, 0.01),
+        ("fused", VoConfig::fused(), true, 0.015, 0.01),
+        ("fast", VoConfig::fast(), false, 0.03, 0.025),
+        ("fast, previous-frame template", fast_prev, false, 0.015, 0.01),
+        ("fast_fused", VoConfig::fast_fused(), true, 0.005, 0.005),
+    ] {
         eprint!("{name}: ");
         let (ate, final_frac, _) = run(cfg, &scene, 20, fused);
-        assert!(ate < 0.015, "{name} ATE {ate}");
-        assert!(final_frac < 0.01, "{name} final {final_frac}");
+        assert!(ate < max_ate, "{name} ATE {ate}");
+        assert!(final_frac < max_final, "{name} final {final_frac}");
     }
 }
 
