@@ -39,7 +39,9 @@
 //! lens distortion, perfect sensor) instead of the AR.Drone-like one;
 //! `VNAV_BENCH_VO_TRACE=DIR` writes `DIR/<flight>_<config>.csv` per frame
 //! (stamp, truth x y z roll pitch yaw, estimate x y z roll pitch yaw,
-//! status, inliers, sonar).
+//! status, inliers, sonar); `VNAV_BENCH_VO_OVERRIDES='<toml>'` merges
+//! VoConfig fields over every preset, as `[vo]` of `deploy/config/vo.toml`
+//! does (e.g. `fusion = { altitude_weight = 0.1 }`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -272,7 +274,11 @@ pub struct Runner {
 
 impl Runner {
     pub fn new(mode: Mode, camera: &CameraModel, flight: &str) -> Result<Self> {
-        let cfg = mode.config();
+        let mut cfg = mode.config();
+        if let Ok(text) = std::env::var("VNAV_BENCH_VO_OVERRIDES") {
+            let table: toml::Table = toml::from_str(&text).context("VNAV_BENCH_VO_OVERRIDES")?;
+            cfg = vnav_vo::service::merge_config(cfg, &table)?;
+        }
         let fuse = cfg.fusion.enabled;
         let trace = match std::env::var_os("VNAV_BENCH_VO_TRACE") {
             Some(dir) => {
