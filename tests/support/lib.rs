@@ -1,5 +1,9 @@
 //! Support for the system tests: finding the built binaries, running them
-//! as child processes with line-by-line output, network namespaces.
+//! as child processes with line-by-line output, network namespaces; [`pymavlink`] for the
+//! services' tests that talk to a real MAVLink tool (a dev-dependency of vnav-sim and
+//! vnav-gateway, so this library depends on neither).
+
+pub mod pymavlink;
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;

@@ -4,12 +4,10 @@
 //! vnav-bus and reading
 //! `vehicle/state` and `health/gateway`.
 
-mod support;
-
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use support::{free_udp_port, python_with_pymavlink};
+use vnav_tests::pymavlink::{free_udp_port, python_with_pymavlink};
 use vnav_bus::Node;
 use vnav_bus::clock::monotonic_ns;
 use vnav_schemas::{

@@ -23,8 +23,7 @@ use vnav_schemas::{
     VoPose,
 };
 
-mod support;
-use support::{free_udp_port, python_with_pymavlink};
+use vnav_tests::pymavlink::{free_udp_port, python_with_pymavlink};
 
 fn ns(t0: Instant) -> u64 {
     t0.elapsed().as_nanos() as u64 + 1_000_000_000

@@ -3,11 +3,10 @@
 //! takes off, reads telemetry, loses offboard, lands. The flight script is
 //! `tests/fly_pymavlink.py`; the autopilot is `mav::link::run_realtime` on a thread of this test.
 //!
-//! Needs `python3` with the venv module (Debian: python3-venv) and access to PyPI the first time;
-//! without them the test fails with the reason.
+//! Needs `python3` with the venv module (Debian: python3-venv) and access to PyPI the first time
+//! (`vnav_tests::pymavlink`); without them the test fails with the reason.
 
-use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,84 +15,7 @@ use vnav_sim::mav::link::run_realtime;
 use vnav_sim::mav::{MavServer, MavServerConfig};
 use vnav_sim::vehicle::Vehicle;
 use vnav_sim::{Sim, SimConfig};
-
-const PYMAVLINK: &str = "pymavlink==2.4.50";
-
-/// `<target>/pyenv`: CARGO_TARGET_DIR if set, else the target dir this test binary lives in.
-fn venv_dir() -> PathBuf {
-    if let Some(t) = std::env::var_os("CARGO_TARGET_DIR") {
-        return PathBuf::from(t).join("pyenv");
-    }
-    // <target>/debug/deps/pymavlink-<hash>
-    let exe = std::env::current_exe().expect("current_exe");
-    exe.ancestors()
-        .nth(3)
-        .map(|p| p.join("pyenv"))
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/pyenv"))
-}
-
-fn run(cmd: &mut Command) -> Result<String, String> {
-    let out = cmd
-        .output()
-        .map_err(|e| format!("cannot run {cmd:?}: {e}"))?;
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    if out.status.success() {
-        Ok(text)
-    } else {
-        Err(format!("{cmd:?} failed ({}):\n{text}", out.status))
-    }
-}
-
-/// The venv's python with pymavlink importable, creating / installing it when missing.
-fn python_with_pymavlink() -> PathBuf {
-    let venv = venv_dir();
-    let py = venv.join("bin").join("python");
-    let has = |py: &Path| {
-        Command::new(py)
-            .args(["-c", "import pymavlink, sys; sys.exit(0)"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    if py.exists() && has(&py) {
-        return py;
-    }
-    if !py.exists()
-        && let Err(e) = run(Command::new("python3").arg("-m").arg("venv").arg(&venv))
-    {
-        panic!(
-            "cannot create the Python venv {} for pymavlink (is python3 with the venv module \
-             installed? Debian: apt-get install python3-venv):\n{e}",
-            venv.display()
-        );
-    }
-    if let Err(e) = run(Command::new(&py).args([
-        "-m",
-        "pip",
-        "install",
-        "--disable-pip-version-check",
-        "-q",
-        PYMAVLINK,
-    ])) {
-        panic!(
-            "cannot pip install {PYMAVLINK} into {} (no network access to PyPI?). This test \
-             needs a real pymavlink and does not pass without it:\n{e}",
-            venv.display()
-        );
-    }
-    assert!(has(&py), "{PYMAVLINK} installed but does not import");
-    py
-}
-
-fn free_udp_port() -> u16 {
-    let s = UdpSocket::bind("127.0.0.1:0").expect("bind a free UDP port");
-    s.local_addr().unwrap().port()
-}
+use vnav_tests::pymavlink::{free_udp_port, python_with_pymavlink};
 
 #[test]
 fn pymavlink_flies_the_simulated_px4() {

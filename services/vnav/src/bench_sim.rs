@@ -7,7 +7,8 @@
 //!   `--frames` frames (after 5 warm-up frames), single thread, flying over a textured ground
 //!   with a person panel, a box, a pillar, a tree and a wall ahead. Times are wall-clock
 //!   around the render call; the table also shows the on-CPU time (thread CPU clock), which is what
-//!   the frame costs when the machine is shared.
+//!   the frame costs when the machine is shared. The world, the flight and the timing loop
+//!   are `vnav_sim::render::timing` (shared with `services/sim/examples/render_frames.rs`).
 //!
 //! JSON (`--json PATH`): `{"machine": …, "physics": {"steps_per_s": …}, "render": {"down":
 //! {"320x240": {"ms_p50": …, "ms_p99": …, "cpu_ms_p50": …}, …}, "front": {…}}}`.
@@ -18,75 +19,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
-use vnav_sim::render::{BodyPose, CameraConfig, DownCamera, FrontCamera, Scene, World};
+use vnav_sim::render::timing::{time_camera, timing_scene};
 use vnav_sim::vehicle::Vehicle;
 use vnav_sim::{Sim, SimConfig};
 
 pub const SIZES: [(u32, u32); 3] = [(320, 240), (640, 480), (1280, 720)];
 
-const WORLD: &str = r#"
-[ground]
-texture = "grass.png"
-m_per_px = 0.004
-[[obstacles]]
-kind = "panel"
-width = 0.6
-height = 1.8
-position = [4.0, -0.5, 0.0]
-texture = "astronaut.png"
-[[obstacles]]
-kind = "box"
-length = 1.0
-width = 1.0
-height = 1.0
-position = [6.0, 1.5, 0.0]
-texture = "coffee.png"
-[[obstacles]]
-kind = "pillar"
-radius = 0.3
-height = 3.0
-position = [8.0, 0.5, 0.0]
-texture = "brick.png"
-m_per_px = 0.004
-[[obstacles]]
-kind = "tree"
-height = 4.0
-trunk_radius = 0.15
-crown_radius = 1.2
-position = [12.0, -2.5, 0.0]
-texture = "grass.png"
-m_per_px = 0.005
-tint = [0.55, 0.9, 0.45]
-[[obstacles]]
-kind = "wall"
-width = 20.0
-height = 4.0
-position = [20.0, 0.0, 0.0]
-texture = "brick.png"
-m_per_px = 0.005
-"#;
-
 pub struct Options {
     pub frames: usize,
     pub physics_steps: u64,
     pub assets: Option<std::path::PathBuf>,
-}
-
-/// Time this thread has spent on a CPU (ns): CLOCK_THREAD_CPUTIME_ID, exact to the ns (the
-/// machine may be shared, so wall time alone overstates the renderer's cost).
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime only writes into the struct we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i]
 }
 
 fn physics(steps: u64) -> Result<f64> {
@@ -101,46 +43,6 @@ fn physics(steps: u64) -> Result<f64> {
     // Keep the result alive.
     anyhow::ensure!(sim.state().position.z.is_finite(), "physics diverged");
     Ok(steps as f64 / s)
-}
-
-fn render(scene: &Arc<Scene>, front: bool, w: u32, h: u32, frames: usize) -> Result<Value> {
-    let mut cfg = if front { CameraConfig::front_default() } else { CameraConfig::down_default() };
-    cfg.width = w;
-    cfg.height = h;
-    let mut down;
-    let mut fr;
-    let cam: &mut vnav_sim::render::CameraRenderer = if front {
-        fr = FrontCamera::new(&cfg, scene.clone())?;
-        &mut fr.0
-    } else {
-        down = DownCamera::new(&cfg, scene.clone())?;
-        &mut down.0
-    };
-    let stride = cam.min_stride();
-    let mut out = vec![0u8; cam.frame_len(stride)];
-    let (mut wall, mut cpu) = (Vec::with_capacity(frames), Vec::with_capacity(frames));
-    for i in 0..frames + 5 {
-        // Flying north at 2 m/s, 30 Hz, 1.5 m up, with a little wobble.
-        let t = i as f64 / 30.0;
-        let body = BodyPose::from_euler(
-            nalgebra::Vector3::new(2.0 * t, 0.3 * (0.5 * t).sin(), -1.5 - 0.2 * (0.3 * t).sin()),
-            0.03 * (1.1 * t).sin(),
-            -0.05 + 0.02 * (0.7 * t).cos(),
-            0.1 * (0.2 * t).sin(),
-        );
-        let pose = cam.camera_pose(&body);
-        let (t0, c0) = (Instant::now(), thread_cpu_ns());
-        cam.render(&pose, &mut out, stride)?;
-        let (dw, dc) = (t0.elapsed().as_secs_f64() * 1e3, (thread_cpu_ns() - c0) as f64 * 1e-6);
-        if i >= 5 {
-            wall.push(dw);
-            cpu.push(dc);
-        }
-    }
-    std::hint::black_box(&out);
-    wall.sort_by(f64::total_cmp);
-    cpu.sort_by(f64::total_cmp);
-    Ok(json!({ "ms_p50": percentile(&wall, 0.5), "ms_p99": percentile(&wall, 0.99), "cpu_ms_p50": percentile(&cpu, 0.5) }))
 }
 
 fn machine() -> String {
@@ -159,13 +61,13 @@ pub fn run(opts: &Options) -> Result<Value> {
             if p.is_dir() { p.to_path_buf() } else { vnav_sim::render::asset_dir() }
         }
     };
-    let world = World::from_toml(WORLD)?;
-    let scene = Arc::new(Scene::from_world(&world, &assets).with_context(|| format!("textures in {}", assets.display()))?);
+    let scene = Arc::new(timing_scene(&assets).with_context(|| format!("textures in {}", assets.display()))?);
     let steps_per_s = physics(opts.physics_steps)?;
     let mut r = json!({ "down": {}, "front": {} });
     for (name, front) in [("down", false), ("front", true)] {
         for (w, h) in SIZES {
-            r[name][format!("{w}x{h}")] = render(&scene, front, w, h, opts.frames.max(1))?;
+            let t = time_camera(&scene, front, w, h, opts.frames.max(1))?;
+            r[name][format!("{w}x{h}")] = json!({ "ms_p50": t.wall_p(0.5), "ms_p99": t.wall_p(0.99), "cpu_ms_p50": t.cpu_p(0.5) });
         }
     }
     Ok(json!({ "machine": machine(), "physics": { "steps_per_s": steps_per_s }, "render": r }))

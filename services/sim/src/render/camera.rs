@@ -303,6 +303,10 @@ pub struct RayTable {
     pub row_y: Vec<(f32, f32)>,
     /// Per column: (min x, max x) over the column's valid pixels.
     pub col_x: Vec<(f32, f32)>,
+    /// Per row: every pixel valid and x non-decreasing along the row (true of any lens whose
+    /// distortion is monotonic over the image), so the columns whose x falls in an interval
+    /// are found by bisection ([`RayTable::row_columns`]).
+    pub row_sorted: Vec<bool>,
 }
 
 impl RayTable {
@@ -324,7 +328,46 @@ impl RayTable {
                 }
             }
         }
-        RayTable { width: w, height: h, xy, row_y, col_x }
+        let row_sorted = (0..h)
+            .map(|v| {
+                let x = |u: usize| xy[2 * (v * w + u)];
+                (0..w).all(|u| !x(u).is_nan()) && (1..w).all(|u| x(u - 1) <= x(u))
+            })
+            .collect();
+        RayTable { width: w, height: h, xy, row_y, col_x, row_sorted }
+    }
+
+    /// Columns `(first, last)` of row `v` whose x may lie in `[x0, x1]` (empty when first >
+    /// last): exact by bisection on a sorted row, else every column whose x range over the
+    /// image reaches the interval.
+    pub fn row_columns(&self, v: usize, x0: f32, x1: f32) -> (usize, usize) {
+        let w = self.width;
+        if self.row_sorted[v] {
+            let row = &self.xy[2 * v * w..2 * (v + 1) * w];
+            // First column with x >= x0 and one past the last with x <= x1.
+            let bisect = |pred: &dyn Fn(f32) -> bool| {
+                let (mut lo, mut hi) = (0usize, w);
+                while lo < hi {
+                    let mid = (lo + hi) / 2;
+                    if pred(row[2 * mid]) { lo = mid + 1 } else { hi = mid }
+                }
+                lo
+            };
+            let first = bisect(&|x| x < x0);
+            let end = bisect(&|x| x <= x1);
+            return if end == 0 { (1, 0) } else { (first, end - 1) };
+        }
+        self.columns(x0, x1)
+    }
+
+    /// Columns `(first, last)` of the image that may see an x in `[x0, x1]` (empty when first
+    /// > last): those whose x range over all rows reaches the interval.
+    pub fn columns(&self, x0: f32, x1: f32) -> (usize, usize) {
+        let first = self.col_x.iter().position(|c| c.1 >= x0).unwrap_or(self.width);
+        match self.col_x.iter().rposition(|c| c.0 <= x1) {
+            Some(last) => (first, last),
+            None => (1, 0),
+        }
     }
 }
 
@@ -441,5 +484,30 @@ mod tests {
             assert!((pu - u as f64).abs() < 1e-3 && (pv - v as f64).abs() < 1e-3, "{u},{v} -> {pu},{pv}");
         }
         assert!(t.row_y[0].0 < t.row_y[47].0 && t.col_x[0].1 < t.col_x[63].0);
+    }
+
+    #[test]
+    fn row_columns_are_exactly_the_pixels_inside_an_x_interval() {
+        let cam = PinholeCamera::new(
+            Intrinsics::from_hfov(64, 48, 90f64.to_radians()).unwrap(),
+            Distortion { k1: -0.25, k2: 0.07, p1: 0.0, p2: 0.0, k3: 0.0 },
+        );
+        let mut t = RayTable::new(&cam);
+        assert!(t.row_sorted.iter().all(|s| *s), "a monotonic barrel lens has sorted rows");
+        let x = |t: &RayTable, v: usize, u: usize| t.xy[2 * (v * 64 + u)];
+        for v in [0usize, 10, 47] {
+            for (x0, x1) in [(-0.3f32, 0.2f32), (-5.0, -4.0), (0.9, 5.0), (-5.0, 5.0), (0.1, 0.1)] {
+                let inside: Vec<usize> = (0..64).filter(|&u| (x0..=x1).contains(&x(&t, v, u))).collect();
+                let (a, b) = t.row_columns(v, x0, x1);
+                match (inside.first(), inside.last()) {
+                    (Some(f), Some(l)) => assert_eq!((a, b), (*f, *l), "row {v} [{x0}, {x1}]"),
+                    _ => assert!(a > b, "row {v} [{x0}, {x1}]: {a} {b}"),
+                }
+            }
+        }
+        // An unsorted row falls back to the column bounds: a superset of the exact columns.
+        t.row_sorted[10] = false;
+        let (a, b) = t.row_columns(10, -0.3, 0.2);
+        assert!((0..64).filter(|&u| (-0.3..=0.2).contains(&x(&t, 10, u))).all(|u| a <= u && u <= b));
     }
 }

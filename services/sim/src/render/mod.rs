@@ -11,11 +11,13 @@
 //! - [`ground`]: the per-pixel ground homography (row-incremental without distortion,
 //!   ray table with it) and the background;
 //! - [`front`]: obstacle primitives (panels, boxes, pillars, trees, walls, textureless
-//!   walls), ray intersection and shading;
+//!   walls), ray intersection and shading; `raycast`: the nearest-hit search of a row's
+//!   obstacle spans, part by part;
 //! - [`effects`]: exposure gain drift, illumination gradient, vignetting, noise,
 //!   quantisation;
 //! - [`world`]: the serde world description; [`scene`]: the loaded, renderable scene;
-//! - [`renderer`]: the frame loop, [`DownCamera`] and [`FrontCamera`].
+//! - [`renderer`]: the frame loop, [`DownCamera`] and [`FrontCamera`];
+//! - [`timing`]: the timing run of `vnav bench sim`.
 //!
 //! Decisions where the seed is silent (a real drone's expectations):
 //! - Camera axes are OpenCV's (x right, y down, z optical axis); pixel centres at integer
@@ -39,7 +41,8 @@
 //! - Speed (one core, the target ≤ 3 ms for a 640x480 downward frame): the ground
 //!   is rendered in chunks of 16 pixels (homography in one branch-free, vectorised loop, mip
 //!   level once per chunk, unchecked fixed-point bilinear fetches), sky chunks likewise, and
-//!   the exposure pass reads its noise from a table instead of hashing per pixel.
+//!   the exposure pass reads its noise from a table instead of hashing per pixel; both loops
+//!   run an AVX2 build of themselves when the CPU has it.
 //! - Obstacles may move at constant velocity ([`Scene::at_time`]); the simulator swaps the
 //!   cameras' scene per frame ([`CameraRenderer::set_scene`]).
 
@@ -48,9 +51,11 @@ pub mod distortion;
 pub mod effects;
 pub mod front;
 pub mod ground;
+mod raycast;
 pub mod renderer;
 pub mod scene;
 pub mod texture;
+pub mod timing;
 pub mod world;
 
 #[cfg(test)]
@@ -80,6 +85,15 @@ pub enum RenderError {
     Decode(String),
     #[error("output buffer: {0}")]
     BadBuffer(String),
+}
+
+/// Whether the CPU has AVX2 and FMA: the pixel loops (ground spans, exposure) then run a copy
+/// compiled for them (8-wide vectors instead of SSE2's 4; no fused multiply-adds are
+/// written, so both copies compute the same values). The answer is cached by std.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub(crate) fn has_avx2() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
 /// Directory of the textures shipped with the crate (`services/sim/assets`).

@@ -5,8 +5,9 @@
 //! The downward and frontal cameras are the same renderer with different mountings and
 //! presets ([`DownCamera`], [`FrontCamera`]): the downward camera also sees an obstacle it
 //! flies over, the frontal camera also sees the ground. Obstacles are culled per frame by
-//! projecting their bounding boxes to a normalised-image rectangle; only pixels inside a
-//! visible obstacle's rectangle are ray cast, the rest take the ground fast path.
+//! projecting their bounding boxes to a normalised-image rectangle; only the pixels of a row
+//! whose ray falls inside a visible obstacle's rectangle (found by bisection on the row's
+//! rays) are ray cast (`raycast.rs`), the rest take the ground fast path.
 
 use std::sync::Arc;
 
@@ -17,8 +18,9 @@ use super::RenderError;
 use super::camera::{BodyPose, CameraMount, CameraPose, Intrinsics, PinholeCamera, RayTable};
 use super::distortion::Distortion;
 use super::effects::{Photometric, PhotometricConfig, expose};
-use super::front::{Hit, NEAR, PreparedShape, shade};
-use super::ground::{GroundFrame, background, ground_sample, span_pinhole, span_table};
+use super::front::{NEAR, PreparedShape};
+use super::raycast::{ActiveObstacle, CastFrame, RowCaster};
+use super::ground::{GroundFrame, span_pinhole, span_table};
 use super::scene::{FrameLight, Scene};
 
 /// Output pixel layout.
@@ -160,16 +162,6 @@ pub struct FrameStats {
     pub gain: f32,
 }
 
-/// Obstacle in view for one frame.
-struct ActiveObstacle {
-    parts: Vec<(usize, PreparedShape)>,
-    obstacle: usize,
-    /// Normalised-image bounds of its box (x0, x1, y0, y1).
-    bounds: [f32; 4],
-    /// Pixel columns that may see it.
-    u_range: (usize, usize),
-}
-
 /// The renderer shared by both cameras.
 pub struct CameraRenderer {
     camera: PinholeCamera,
@@ -181,7 +173,10 @@ pub struct CameraRenderer {
     scene: Arc<Scene>,
     radiance: Vec<u16>,
     accum: Vec<u32>,
+    /// Per-row scratch: obstacle spans, obstacles with their columns, the ray caster.
     spans: Vec<(usize, usize)>,
+    cols: Vec<(usize, usize, usize)>,
+    caster: RowCaster,
 }
 
 impl CameraRenderer {
@@ -213,6 +208,8 @@ impl CameraRenderer {
             radiance: vec![0; n],
             accum: Vec::new(),
             spans: Vec::new(),
+            cols: Vec::new(),
+            caster: RowCaster::default(),
         })
     }
 
@@ -337,48 +334,44 @@ impl CameraRenderer {
             focal: (0.5 * (k.fx + k.fy)) as f32,
         };
         let mut stats = FrameStats { obstacles_in_view: active.len(), ..Default::default() };
-        let mut spans = std::mem::take(&mut self.spans);
+        let frame = CastFrame { scene: &scene, active: &active, ground: &gf, light: &light, r: &r32 };
+        let (mut spans, mut cols) = (std::mem::take(&mut self.spans), std::mem::take(&mut self.cols));
         for v in 0..h {
             let row = &mut self.radiance[C * v * w..C * (v + 1) * w];
             let xy = &self.rays.xy[2 * v * w..2 * (v + 1) * w];
-            // Obstacle rectangles this row may cross, as merged pixel spans.
+            // Obstacles whose rectangle this row crosses, the row's columns inside it, and
+            // those columns merged into spans.
             spans.clear();
+            cols.clear();
             let (ry0, ry1) = self.rays.row_y[v];
-            for a in &active {
+            for (i, a) in active.iter().enumerate() {
                 if ry1 >= a.bounds[2] && ry0 <= a.bounds[3] {
-                    spans.push(a.u_range);
+                    let (c0, c1) = self.rays.row_columns(v, a.bounds[0], a.bounds[1]);
+                    if c0 <= c1 {
+                        spans.push((c0, c1));
+                        cols.push((i, c0, c1));
+                    }
                 }
             }
             merge_spans(&mut spans);
+            // Ground and background between the spans on the chunked fast path.
             let mut u = 0;
-            let mut next = 0;
-            while u < w {
-                let (s0, s1) = if next < spans.len() { spans[next] } else { (w, w) };
-                let fast_end = s0.min(w);
-                if u < fast_end {
+            for &(s0, s1) in spans.iter().chain(std::iter::once(&(w, w))) {
+                if u < s0 {
                     if lut {
-                        span_table::<C>(tex, &gf, bg, xy, u, fast_end, row);
+                        span_table::<C>(tex, &gf, bg, xy, u, s0, row);
                     } else {
-                        span_pinhole::<C>(tex, &gf, bg, &k, v, u, fast_end, row);
+                        span_pinhole::<C>(tex, &gf, bg, &k, v, u, s0, row);
                     }
-                    u = fast_end;
                 }
-                if next < spans.len() {
-                    let end = (s1 + 1).min(w);
-                    for uu in u.max(s0)..end {
-                        let (x, y) = (xy[2 * uu], xy[2 * uu + 1]);
-                        let px = if x.is_nan() { [0; C] } else { cast::<C>(&scene, &active, &gf, &light, &r32, x, y) };
-                        for c in 0..C {
-                            row[C * uu + c] = px[c].min(65535) as u16;
-                        }
-                    }
-                    stats.ray_cast_pixels += end.saturating_sub(u.max(s0));
-                    u = end.max(u);
-                    next += 1;
-                }
+                u = s1 + 1;
+            }
+            if !spans.is_empty() {
+                self.caster.cast::<C>(&frame, &cols, &spans, xy, row);
+                stats.ray_cast_pixels += spans.iter().map(|(s0, s1)| s1 + 1 - s0).sum::<usize>();
             }
         }
-        self.spans = spans;
+        (self.spans, self.cols) = (spans, cols);
         stats
     }
 
@@ -403,56 +396,14 @@ impl CameraRenderer {
             if parts.is_empty() {
                 continue;
             }
-            // Columns whose rays can fall inside [x0, x1].
-            let lo_u = self.rays.col_x.iter().position(|c| c.1 >= b[0]).unwrap_or(w);
-            let hi_u = self.rays.col_x.iter().rposition(|c| c.0 <= b[1]).unwrap_or(0);
+            // Some column's rays must fall inside [x0, x1].
+            let (lo_u, hi_u) = self.rays.columns(b[0], b[1]);
             if lo_u > hi_u {
                 continue;
             }
-            out.push(ActiveObstacle { parts, obstacle: oi, bounds: b, u_range: (lo_u, hi_u) });
+            out.push(ActiveObstacle { parts, obstacle: oi, bounds: b });
         }
         out
-    }
-}
-
-/// Ray casts one pixel against the ground and the obstacles active on this row.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn cast<const C: usize>(
-    scene: &Scene,
-    active: &[ActiveObstacle],
-    gf: &GroundFrame,
-    light: &FrameLight,
-    r: &Matrix3<f32>,
-    x: f32,
-    y: f32,
-) -> [u32; C] {
-    let d = r * Vector3::new(x, y, 1.0);
-    // Ground first: its parameter bounds the obstacle search.
-    let w = d.z; // = G row 2 · (x, y, 1)
-    let mut t_best = if w > gf.w_min { gf.h / w } else { f32::INFINITY };
-    let mut best: Option<(usize, Hit)> = None;
-    for a in active {
-        if x < a.bounds[0] || x > a.bounds[1] || y < a.bounds[2] || y > a.bounds[3] {
-            continue;
-        }
-        for (pi, shape) in &a.parts {
-            if let Some(hit) = shape.intersect(&d, t_best, *pi) {
-                t_best = hit.t;
-                best = Some((a.obstacle, hit));
-            }
-        }
-    }
-    if let Some((oi, hit)) = best {
-        return shade::<C>(&scene.obstacles[oi].parts[hit.part], &hit, &d, light);
-    }
-    if w > gf.w_min {
-        let g = &gf.g;
-        let px = g[0][0] * x + g[0][1] * y + g[0][2];
-        let py = g[1][0] * x + g[1][1] * y + g[1][2];
-        ground_sample::<C>(&scene.ground.texture, gf, px, py, w)
-    } else {
-        background::<C>(&scene.background, w, d.norm())
     }
 }
 
