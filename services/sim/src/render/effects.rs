@@ -183,41 +183,6 @@ pub fn expose<const C: usize>(
     out: &mut [u8],
     stride: usize,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if super::has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        return unsafe { expose_avx2::<C>(cfg, fx, radiance, width, height, out, stride) };
-    }
-    expose_any::<C>(cfg, fx, radiance, width, height, out, stride)
-}
-
-/// [`expose`] compiled for AVX2 (the same operations on 8-wide vectors: the same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn expose_avx2<const C: usize>(
-    cfg: &PhotometricConfig,
-    fx: &FrameEffects,
-    radiance: &[u16],
-    width: usize,
-    height: usize,
-    out: &mut [u8],
-    stride: usize,
-) {
-    expose_any::<C>(cfg, fx, radiance, width, height, out, stride)
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn expose_any<const C: usize>(
-    cfg: &PhotometricConfig,
-    fx: &FrameEffects,
-    radiance: &[u16],
-    width: usize,
-    height: usize,
-    out: &mut [u8],
-    stride: usize,
-) {
     let (cx, cy) = ((width as f32 - 1.0) * 0.5, (height as f32 - 1.0) * 0.5);
     let (ix, iy) = (1.0 / (width as f32 * 0.5), 1.0 / (height as f32 * 0.5));
     // Vignetting 1 - k r² with r normalised to 1 at the corners.

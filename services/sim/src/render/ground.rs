@@ -217,43 +217,6 @@ pub(crate) fn span_pinhole<const C: usize>(
     u1: usize,
     dst: &mut [u16],
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if super::has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        return unsafe { span_pinhole_avx2::<C>(tex, gf, bg, k, v, u0, u1, dst) };
-    }
-    span_pinhole_any::<C>(tex, gf, bg, k, v, u0, u1, dst)
-}
-
-/// [`span_pinhole`] compiled for AVX2 (the same operations on 8-wide vectors: the same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn span_pinhole_avx2<const C: usize>(
-    tex: &MipTexture,
-    gf: &GroundFrame,
-    bg: &Background,
-    k: &Intrinsics,
-    v: usize,
-    u0: usize,
-    u1: usize,
-    dst: &mut [u16],
-) {
-    span_pinhole_any::<C>(tex, gf, bg, k, v, u0, u1, dst)
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn span_pinhole_any<const C: usize>(
-    tex: &MipTexture,
-    gf: &GroundFrame,
-    bg: &Background,
-    k: &Intrinsics,
-    v: usize,
-    u0: usize,
-    u1: usize,
-    dst: &mut [u16],
-) {
     let g = &gf.g;
     let y = ((v as f64 - k.cy) / k.fy) as f32;
     let (ifx, x0) = ((1.0 / k.fx) as f32, (-k.cx / k.fx) as f32);
@@ -303,24 +266,7 @@ fn span_pinhole_any<const C: usize>(
 }
 
 /// Same from the per-pixel ray table (lens distortion). `xy` is the row's (x, y) pairs.
-pub(crate) fn span_table<const C: usize>(tex: &MipTexture, gf: &GroundFrame, bg: &Background, xy: &[f32], u0: usize, u1: usize, dst: &mut [u16]) {
-    #[cfg(target_arch = "x86_64")]
-    if super::has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked above).
-        return unsafe { span_table_avx2::<C>(tex, gf, bg, xy, u0, u1, dst) };
-    }
-    span_table_any::<C>(tex, gf, bg, xy, u0, u1, dst)
-}
-
-/// [`span_table`] compiled for AVX2 (the same operations on 8-wide vectors: the same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn span_table_avx2<const C: usize>(tex: &MipTexture, gf: &GroundFrame, bg: &Background, xy: &[f32], u0: usize, u1: usize, dst: &mut [u16]) {
-    span_table_any::<C>(tex, gf, bg, xy, u0, u1, dst)
-}
-
-#[inline(always)]
-fn span_table_any<const C: usize>(
+pub(crate) fn span_table<const C: usize>(
     tex: &MipTexture,
     gf: &GroundFrame,
     bg: &Background,

@@ -41,8 +41,7 @@
 //! - Speed (one core, the target ≤ 3 ms for a 640x480 downward frame): the ground
 //!   is rendered in chunks of 16 pixels (homography in one branch-free, vectorised loop, mip
 //!   level once per chunk, unchecked fixed-point bilinear fetches), sky chunks likewise, and
-//!   the exposure pass reads its noise from a table instead of hashing per pixel; both loops
-//!   run an AVX2 build of themselves when the CPU has it.
+//!   the exposure pass reads its noise from a table instead of hashing per pixel.
 //! - Obstacles may move at constant velocity ([`Scene::at_time`]); the simulator swaps the
 //!   cameras' scene per frame ([`CameraRenderer::set_scene`]).
 
@@ -85,15 +84,6 @@ pub enum RenderError {
     Decode(String),
     #[error("output buffer: {0}")]
     BadBuffer(String),
-}
-
-/// Whether the CPU has AVX2 and FMA: the pixel loops (ground spans, exposure) then run a copy
-/// compiled for them (8-wide vectors instead of SSE2's 4; no fused multiply-adds are
-/// written, so both copies compute the same values). The answer is cached by std.
-#[cfg(target_arch = "x86_64")]
-#[inline]
-pub(crate) fn has_avx2() -> bool {
-    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
 /// Directory of the textures shipped with the crate (`services/sim/assets`).
