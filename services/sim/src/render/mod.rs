@@ -11,11 +11,13 @@
 //! - [`ground`]: the per-pixel ground homography (row-incremental without distortion,
 //!   ray table with it) and the background;
 //! - [`front`]: obstacle primitives (panels, boxes, pillars, trees, walls, textureless
-//!   walls), ray intersection and shading;
+//!   walls), ray intersection and shading; `raycast`: the nearest-hit search of a row's
+//!   obstacle spans, part by part;
 //! - [`effects`]: exposure gain drift, illumination gradient, vignetting, noise,
 //!   quantisation;
 //! - [`world`]: the serde world description; [`scene`]: the loaded, renderable scene;
-//! - [`renderer`]: the frame loop, [`DownCamera`] and [`FrontCamera`].
+//! - [`renderer`]: the frame loop, [`DownCamera`] and [`FrontCamera`];
+//! - [`timing`]: the timing run of `vnav bench sim`.
 //!
 //! Decisions where the seed is silent (a real drone's expectations):
 //! - Camera axes are OpenCV's (x right, y down, z optical axis); pixel centres at integer
@@ -48,9 +50,11 @@ pub mod distortion;
 pub mod effects;
 pub mod front;
 pub mod ground;
+mod raycast;
 pub mod renderer;
 pub mod scene;
 pub mod texture;
+pub mod timing;
 pub mod world;
 
 #[cfg(test)]
