@@ -32,8 +32,11 @@ fn every_scenario_parses_and_its_world_loads() {
         let s = Scenario::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         Scene::from_world(&s.world, &asset_dir()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(!s.mission.waypoints.is_empty(), "{}", p.display());
-        // The vehicle starts where the mission starts.
-        assert_eq!(s.sim.start_position, s.mission.waypoints[0], "{}", p.display());
+        // The vehicle starts where the mission starts: there, or on the ground below it (a
+        // mission flown with a take-off, deploy/missions/*.toml).
+        let (st, w0) = (s.sim.start_position, s.mission.waypoints[0]);
+        assert_eq!([st[0], st[1]], [w0[0], w0[1]], "{}", p.display());
+        assert!(st[2] == w0[2] || st[2] == s.world.ground.z, "{}: starts at z {} (mission z {})", p.display(), st[2], w0[2]);
         if let Some(l) = s.mission.path_length_m {
             assert!((s.mission.path_length() - l).abs() < 0.01, "{}: path {} m, stated {l} m", p.display(), s.mission.path_length());
         }
