@@ -46,6 +46,13 @@
 //! outdoor hover approaches from 50 % to 83-100 % per type, with the
 //! textureless walls still all "cannot see" (the clip limit bounds the gain,
 //! and so the noise amplification, on flat surfaces), for about 0.5 ms a frame.
+//! Full run (1000 encounters, 160 negatives of 4 s, seed 1, release, load
+//! average 8-11 on 2 shared cores): 96.6 % of 900 textured approaches first
+//! detected in the window (persons 100 %, pillars and walls 99 %, boxes and
+//! trees 93 %: boxes outdoors missed, tree crowns fire early in hover), all 100
+//! textureless walls "cannot see", 1 false alarm in 10.7 min (sideways
+//! flight), CPU per frame p50 9.1 ms / p99 23.2 ms with the ROI, 24.4 / 45.6 ms
+//! with the whole image.
 //!
 //! ## Decisions where the seed is silent
 //!
