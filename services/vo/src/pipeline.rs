@@ -193,6 +193,11 @@ impl VoConfig {
         c.detector.kind = DetectorKind::ShiTomasi;
         c.detector.max_features = 400;
         c.keyframe.min_inliers = 60;
+        // Tracks survive down to a smaller overlap than descriptor matches,
+        // and every keyframe adds its error to the chain: fewer keyframes
+        // (overlap 0.4) took the rectangle flight's ATE from 0.142 m to
+        // 0.105 m (`vnav bench vo`, fast_fused).
+        c.keyframe.min_overlap = 0.4;
         c
     }
     /// [`VoConfig::fast`] + IMU/altitude fusion: the configuration to fly

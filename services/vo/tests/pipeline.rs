@@ -73,14 +73,15 @@ fn keyframe_and_fused_and_fast_configs_follow_the_flight() {
     // 20 frames: 1.3° of yaw and ~12 px of motion a frame, roll/pitch
     // swinging ±3°. Fast tracking with the keyframe as template loses
     // accuracy here (the translating 11×11 window does not model the
-    // rotation accumulated since the keyframe; ATE 19 mm measured), the
-    // previous-frame template less (9 mm); fused, the tilt errors that
+    // rotation accumulated since the keyframe; ATE 19 mm measured), and
+    // so, adding its per-frame error up to a keyframe at 40 % overlap, does
+    // the previous-frame template (16 mm); fused, the tilt errors that
     // become position errors are corrected (1.4 mm).
     for (name, cfg, fused, max_ate, max_final) in [
         ("keyframe", VoConfig::keyframe(), false, 0.015, 0.01),
         ("fused", VoConfig::fused(), true, 0.015, 0.01),
         ("fast", VoConfig::fast(), false, 0.03, 0.025),
-        ("fast, previous-frame template", fast_prev, false, 0.015, 0.01),
+        ("fast, previous-frame template", fast_prev, false, 0.025, 0.025),
         ("fast_fused", VoConfig::fast_fused(), true, 0.005, 0.005),
     ] {
         eprint!("{name}: ");
