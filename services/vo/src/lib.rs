@@ -131,6 +131,22 @@
 //!   ([`metrics`] without alignment: the VO's world is the simulator's).
 //! * [`Mode`] names the presets (`seed | keyframe | fused | fast | fast_sift | fast_fused`).
 
+//! ## Measured on the simulator's rendered flights (`vnav bench vo`, release,
+//! 640×480, AR.Drone-like camera with lens distortion and sensor noise;
+//! machine loaded by other builds, load average 6-12 on 2 cores, so times
+//! are upper bounds; `services/vo/bench-results/`)
+//!
+//! | flight | config | final % | ATE m |
+//! |---|---|---|---|
+//! | rectangle 120 m | fast_fused | 0.105 | 0.105 |
+//! | square_wave 136 m | seed / keyframe / fused | 1.02 / 3.77 / 0.030 | 0.53 / 1.94 / 0.082 |
+//! | square_wave | fast / fast_fused | 7.46 / 0.221 | 4.65 / 0.091 |
+//! | random 144 m | fast_fused | 0.177 | 0.180 |
+//! | indoor 39 m | fast_fused | 0.160 | 0.051 |
+//!
+//! fast_fused per frame, indoor flight, one core: 640×480 p50 10.9 ms,
+//! p99 60 ms (load ≈ 6-8); 320×240 p50 5.3 ms, p99 17.6 ms.
+
 //! ## Measured (release, `tests/bench.rs`, 150-frame synthetic 6 m flight
 //! at 30 Hz over gravel, 2.0-2.4 m, 40° yaw; machine loaded by other builds,
 //! load average ≈ 5 on 2 cores, so absolute times are pessimistic)
