@@ -25,7 +25,7 @@
 //! The EuRoC reader is `vnav_camera::euroc` (the workspace's one reader,
 //! also behind `vnav-camera`'s `euroc:` source and `vnav sim export`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
