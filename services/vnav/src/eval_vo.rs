@@ -155,7 +155,7 @@ pub fn print(o: &Options, r: &EvalResult) {
 /// `DownCamera` (ideal pinhole, `w`×`h`) along `poses` (NED position, yaw)
 /// at 30 Hz, with its calibration and ground truth. For tests.
 #[cfg(test)]
-pub fn write_rendered_sequence(dir: &Path, w: u32, h: u32, poses: &[([f64; 3], f64)]) -> Result<()> {
+pub fn write_rendered_sequence(dir: &std::path::Path, w: u32, h: u32, poses: &[([f64; 3], f64)]) -> Result<()> {
     use std::sync::Arc;
     use vnav_camera::euroc::{EurocWriter, GroundTruthRow};
     use vnav_camera::{Image, PixelFormat};
