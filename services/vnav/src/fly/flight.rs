@@ -330,10 +330,9 @@ mod hall_tests {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/scenarios/hall.toml")).unwrap();
         let s = vnav_sim::scenario::Scenario::from_toml_str(&text).unwrap();
         let f: Vec<Footprint> = s.world.obstacles.iter().map(Footprint::of).collect();
-        eprintln!("{f:?}");
         // The block (north 4.5..8.5, east -4.5..3.5) is 4.5 m north of the take-off point.
         assert!((f[0].clearance([0.0, 0.0], 1.5).unwrap() - 4.5).abs() < 1e-9);
-        // The person at (6, 5): 2 m east of them is 2 m minus the panel's half thickness... along east its half width.
+        // The person at (6, 5), 0.6 m wide along east: 2 m east of their centre is 1.7 m clear.
         assert!((f[1].clearance([6.0, 7.0], 1.5).unwrap() - 1.7).abs() < 1e-9);
     }
 }
