@@ -91,27 +91,36 @@ fn a_controller_killed_mid_flight_means_hover_then_the_flight_resumes_without_a_
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let killed = std::time::Instant::now();
 
-    // The gateway notices within its 200 ms staleness limit (+ its 10 ms tick and the log's way
-    // through the launcher).
-    assert!(
-        p.wait_stderr(Duration::from_secs(5), "hovering (level, holding altitude)"),
-        "no hover after the kill: {:?}",
-        p.stderr().iter().rev().take(20).collect::<Vec<_>>()
-    );
-    let hover_after = killed.elapsed();
+    // Hover within 200 ms (+ ticks and the log's way through the launcher): either the
+    // gateway's own hover when the stream goes stale, or, when the launcher's restart beats
+    // the 200 ms, the restarted controller's first commands, which hover until it has a
+    // fresh pose of its own. Both are level with ϑ = 0.
+    // The restarted controller counts from 1 again; anything newer than `last` is the dead one's.
+    let restarted = |c: &vnav_schemas::ControllerCommand| last.as_ref().is_none_or(|l| c.stamp.seq < l.stamp.seq);
+    let mut after = Vec::new();
+    let mut hover_after = None;
+    while killed.elapsed() < Duration::from_secs(5) && hover_after.is_none() {
+        after.extend(std::iter::from_fn(|| commands.recv().unwrap()).filter(|c| restarted(c)));
+        let gateway_hover = p.stderr().iter().any(|l| l.contains("hovering (level, holding altitude)"));
+        // (A restarted controller that already has its pose ramps from hover: level.)
+        let level = |c: &vnav_schemas::ControllerCommand| c.mode == ControlMode::Hover || (c.nav.roll.abs() < 0.05 && c.nav.pitch.abs() < 0.05);
+        if gateway_hover || after.first().is_some_and(level) {
+            hover_after = Some(killed.elapsed());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let hover_after = hover_after.unwrap_or_else(|| panic!("no hover after the kill: {:?}", p.stderr().iter().rev().take(20).collect::<Vec<_>>()));
     assert!(hover_after < Duration::from_millis(600), "hover {hover_after:?} after the kill");
     assert!(p.wait_stderr(Duration::from_secs(10), "restarted controller"), "the launcher did not restart the controller");
-    assert!(p.wait_stderr(Duration::from_secs(20), "controller commands are back: following"), "commands did not come back");
 
-    // The restarted controller starts from hover and ramps: no jump in the commanded tilt.
-    let mut after = Vec::new();
+    // The restarted controller starts from hover, takes the flight up where it is (tracking
+    // again) and ramps: no jump in the commanded tilt.
     let t1 = std::time::Instant::now();
-    while after.len() < 40 && t1.elapsed() < Duration::from_secs(20) {
-        // The restarted controller counts from 1 again; anything older is the dead one's.
-        after.extend(std::iter::from_fn(|| commands.recv().unwrap()).filter(|c| last.as_ref().is_none_or(|l| c.stamp.seq < l.stamp.seq)));
+    while !(after.len() >= 40 && after.iter().any(|c| c.mode == ControlMode::Track)) && t1.elapsed() < Duration::from_secs(30) {
+        after.extend(std::iter::from_fn(|| commands.recv().unwrap()).filter(|c| restarted(c)));
         std::thread::sleep(Duration::from_millis(5));
     }
-    assert!(after.len() >= 10, "too few commands after the restart: {}", after.len());
+    assert!(after.iter().any(|c| c.mode == ControlMode::Track), "the restarted controller never tracked: {} commands", after.len());
     let first = &after[0];
     assert!(first.nav.roll.abs() < 0.05 && first.nav.pitch.abs() < 0.05, "first command after restart {first:?} (before the kill: {last:?})");
     for w in after.windows(2) {
