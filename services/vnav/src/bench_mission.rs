@@ -125,8 +125,7 @@ pub fn run(o: &Options) -> Result<Value> {
     }
 
     let base_mission = MissionSpec::load(&hall)?;
-    let text = std::fs::read_to_string(root.join(&base_mission.scenario))?;
-    let base = Scenario::from_toml_str(&text)?;
+    let base = crate::sim_export::load_scenario(&root.join(&base_mission.scenario))?;
     let map_path = root.join(base_mission.map.as_ref().context("the hall mission has a map")?);
     let map = OccupancyGrid::load(&map_path, 1.0)?;
     let mut rng = ChaCha8Rng::seed_from_u64(o.seed);

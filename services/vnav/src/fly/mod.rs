@@ -27,7 +27,6 @@ use anyhow::{Context, Result, bail};
 use vnav_bus::Node;
 use vnav_bus::clock::monotonic_ns;
 use vnav_schemas::{ControlMode, MapRef, MissionAction, MissionCommand, MissionPlan, Stamp, VoStatus, Waypoint, topics};
-use vnav_sim::scenario::Scenario;
 
 use crate::launch::{self, DeployFile};
 use flight::{FlightLog, Footprint, Summary};
@@ -60,15 +59,11 @@ pub fn run(o: &Options) -> Result<Summary> {
 /// Flies `mission` (paths relative to `root`, or absolute) with `o`'s options (its `mission`
 /// path is not used): the summary and the log.
 pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
-    let mission = mission.clone();
-    let root = root.to_path_buf();
     let setup_path = root.join(&mission.setup);
     let deploy = DeployFile::load(&setup_path)?;
-    let deploy = mission::derive_setup(deploy, &mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port })
+    let deploy = mission::derive_setup(deploy, mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port })
         .with_context(|| format!("setup {}", setup_path.display()))?;
-    let scenario_path = root.join(&mission.scenario);
-    let text = std::fs::read_to_string(&scenario_path).with_context(|| format!("cannot read scenario {}", scenario_path.display()))?;
-    let scenario = Scenario::from_toml_str(&text).with_context(|| format!("bad scenario {}", scenario_path.display()))?;
+    let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
     let map = match &map_path {
@@ -96,10 +91,10 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     let services_stop = Arc::new(AtomicBool::new(false));
     let launcher = {
-        let (stop, root) = (services_stop.clone(), root.clone());
+        let (stop, root) = (services_stop.clone(), root.to_path_buf());
         std::thread::spawn(move || launch::run(&deploy, &root, None, &stop))
     };
-    let flown = watch(&mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
+    let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
     services_stop.store(true, Ordering::Relaxed);
     let launched = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))?;
     let (log, landed) = flown?;
@@ -115,7 +110,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     if let Some(p) = &o.json {
         std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
     }
-    print_summary(&mission, &s, &svg);
+    print_summary(mission, &s, &svg);
     Ok((s, log))
 }
 
