@@ -141,6 +141,10 @@ pub struct GatewayConfig {
     pub signing_allow_unsigned: bool,
     /// Send `vo/pose` as VISION_POSITION_ESTIMATE.
     pub send_vision: bool,
+    /// Measurement tap (`vnav fly`, `vnav bench mission`): append one CSV row
+    /// `exposure_ns,wire_ns` (CLOCK_MONOTONIC) per controller command when its setpoint has
+    /// been written to the MAVLink link. Off when unset.
+    pub latency_log: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -210,6 +214,7 @@ impl Default for GatewayConfig {
             signing_link_id: 0,
             signing_allow_unsigned: false,
             send_vision: true,
+            latency_log: None,
         }
     }
 }

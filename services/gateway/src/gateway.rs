@@ -48,6 +48,10 @@ pub struct Report {
 pub struct Output {
     pub mav: Vec<MavMessage>,
     pub reports: Vec<Report>,
+    /// The data stamps (the stamp of the pose a command was computed from, i.e. the camera's
+    /// exposure) of the setpoints in `mav` sent for a fresh controller command: with the
+    /// time the bytes leave, the latency exposure → setpoint on the wire.
+    pub command_setpoints: Vec<u64>,
 }
 
 impl Output {
@@ -121,6 +125,10 @@ pub struct Gateway {
     watchdog: Watchdog,
     last_cmd: Option<ControllerCommand>,
     last_setpoint_ns: Option<u64>,
+    /// When a setpoint last went out for a fresh command (the burst coalescing).
+    last_command_setpoint_ns: Option<u64>,
+    /// The data stamp of the newest command whose setpoint has not gone out yet.
+    unsent_command: Option<u64>,
     next_setpoint_ns: Option<u64>,
     last_sent: Option<Sent>,
     stream_since: Option<u64>,
@@ -158,6 +166,8 @@ impl Gateway {
             home_amsl: None,
             last_cmd: None,
             last_setpoint_ns: None,
+            last_command_setpoint_ns: None,
+            unsent_command: None,
             next_setpoint_ns: None,
             last_sent: None,
             stream_since: None,
@@ -455,9 +465,15 @@ impl Gateway {
                 return;
             }
         }
+        // A fresh command goes out at once, whenever the wall-clock stream last sent (new
+        // data beats a repeat of the old); only a burst of commands (a stalled controller
+        // catching up) is coalesced, its newest command going out with the next slot.
         let gap_ok = self.cfg.setpoint_clock == SetpointClock::Commands
-            || self.last_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
-        self.stream(now_ns, gap_ok, data_dt, out);
+            || self.last_command_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
+        self.unsent_command = Some(cmd.stamp.stamp_ns);
+        if self.stream(now_ns, gap_ok, data_dt, out) && gap_ok {
+            self.last_command_setpoint_ns = Some(now_ns);
+        }
     }
 
     /// `vo/pose` → VISION_POSITION_ESTIMATE (not while VO is lost: a lost pose would pull the
@@ -826,19 +842,20 @@ impl Gateway {
     }
 
     /// `data_dt`: the time since the previous command's data, when a command forces the send.
-    fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) {
+    /// True when a setpoint was sent.
+    fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) -> bool {
         let Some(nav) = self.demand(now_ns) else {
             self.stream_since = None;
-            return;
+            return false;
         };
         let period = (1e9 / self.cfg.setpoint_hz) as u64;
         // Phase-locked to the rate, not to the tick: with a 10 ms tick a "≥ period since the
         // last one" rule would send 30 Hz as 25 Hz.
         let due = self.next_setpoint_ns.is_none_or(|t| now_ns + 500_000 >= t);
         if !(force || due) {
-            return;
+            return false;
         }
-        let (Some(kind), Some(target)) = (self.kind, self.target) else { return };
+        let (Some(kind), Some(target)) = (self.kind, self.target) else { return false };
         let dt = data_dt.filter(|_| force).unwrap_or_else(|| {
             self.last_setpoint_ns
                 .map(|t| (now_ns.saturating_sub(t)) as f64 * 1e-9)
@@ -849,6 +866,9 @@ impl Gateway {
         let boot_ms = self.time_boot_ms(now_ns);
         let (msg, sent) = self.shaper.setpoint(kind, &nav, &now, dt, boot_ms, target);
         out.mav.push(msg);
+        if let Some(stamp) = self.unsent_command.take().filter(|_| self.last_cmd.as_ref().is_some_and(|c| c.nav == nav)) {
+            out.command_setpoints.push(stamp);
+        }
         self.stats.setpoints += 1;
         self.last_sent = Some(sent);
         self.stream_since.get_or_insert(now_ns);
@@ -859,6 +879,7 @@ impl Gateway {
             Some(t) if t + period > now_ns => (t + period).min(now_ns + period),
             _ => now_ns + period,
         });
+        true
     }
 
     // ------------------------------------------------------------ state out

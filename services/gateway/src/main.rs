@@ -46,6 +46,12 @@ fn main() -> Result<()> {
     let missions = node.subscribe(&topics::MISSION_COMMAND)?;
     let plans = node.subscribe(&topics::MISSION_PLAN)?;
     let state_pub = node.publisher(&topics::VEHICLE_STATE)?;
+    let mut latency_log = match &cfg.latency_log {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::OpenOptions::new().create(true).append(true).open(p).with_context(|| format!("opening the latency log {p}"))?,
+        )),
+        None => None,
+    };
     let mut gw = Gateway::new(cfg, monotonic_ns())?;
     let mut last_state_ns = 0u64;
     let mut last_stats_log = monotonic_ns();
@@ -84,6 +90,16 @@ fn main() -> Result<()> {
             Event::Input(_) => {}
         }
         flush(&mut link, &mut out);
+        if let Some(w) = latency_log.as_mut()
+            && !out.command_setpoints.is_empty()
+        {
+            use std::io::Write;
+            let wire = monotonic_ns();
+            for exposure in out.command_setpoints.drain(..) {
+                writeln!(w, "{exposure},{wire}")?;
+            }
+            w.flush()?;
+        }
         for r in out.reports {
             match r.level {
                 Level::Info => tracing::info!("{}", r.text),

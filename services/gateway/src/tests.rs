@@ -8,7 +8,7 @@ use mavlink::dialects::ardupilotmega::{
     self as apm, COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavLandedState,
     MavMessage, MavModeFlag, MavResult, MavState, MavType,
 };
-use vnav_schemas::{ControlMode, ControllerCommand, FlightMode, MissionAction, MissionCommand, Nav};
+use vnav_schemas::{ControlMode, ControllerCommand, FlightMode, MissionAction, MissionCommand, Nav, Stamp};
 
 const MS: u64 = 1_000_000;
 
@@ -512,4 +512,37 @@ fn the_commands_clock_sends_one_setpoint_per_command_and_none_between() {
     r.setpoints.clear();
     r.run(150, None, false);
     assert_eq!(r.setpoints.len(), 0);
+}
+
+#[test]
+fn a_fresh_command_goes_out_at_once_and_the_tap_names_its_data() {
+    let mut r = flying_px4(GatewayConfig::default());
+    // No command for 100 ms: the wall-clock stream repeats the last one.
+    r.setpoints.clear();
+    r.run(100, None, false);
+    let &(t_wall, _) = r.setpoints.last().expect("the wall-clock stream sent nothing");
+    // A command 2 ms after that repeat is new data: it is sent now, not at the next slot.
+    let cmd = |stamp_ns: u64| ControllerCommand { stamp: Stamp { seq: 1, stamp_ns }, nav: nav(), mode: ControlMode::Track, ..Default::default() };
+    r.now = t_wall + 2 * MS;
+    let mut out = Output::default();
+    r.gw.on_command(r.now, &cmd(r.now - 20 * MS), &mut out);
+    assert_eq!(out.mav.iter().filter(|m| matches!(m, MavMessage::SET_ATTITUDE_TARGET(_))).count(), 1);
+    assert_eq!(out.command_setpoints, vec![r.now - 20 * MS]);
+    r.collect(out);
+    // A second command 1 ms later (a burst) waits for the stream's next slot, and the tap
+    // names it when it does go out.
+    r.now += MS;
+    let burst_stamp = r.now - 5 * MS;
+    let mut out = Output::default();
+    r.gw.on_command(r.now, &cmd(burst_stamp), &mut out);
+    assert!(out.mav.is_empty() && out.command_setpoints.is_empty());
+    let mut tapped = Vec::new();
+    for _ in 0..5 {
+        r.now += 10 * MS;
+        let mut out = Output::default();
+        r.gw.tick(r.now, &mut out);
+        tapped.extend(out.command_setpoints.drain(..));
+        r.collect(out);
+    }
+    assert_eq!(tapped, vec![burst_stamp]);
 }

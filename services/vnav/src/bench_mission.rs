@@ -1,21 +1,25 @@
 //! `vnav bench mission`: the closed loop end to end, every service a real process on the bus.
 //!
-//! - **Latency**: the hop mission (`deploy/missions/hop.toml`) flown in real time; camera
-//!   exposure (the frame's stamp) → the controller's command for that frame as received on
-//!   the bus, which the gateway turns into its setpoint in the same loop turn
-//!   ([`crate::fly::flight::Summary::latency_ms_p50`]).
+//! - **Latency**: the hall mission (`deploy/missions/hall.toml`, 640×480 downward camera)
+//!   flown in real time, `--latency-flights` times: camera exposure (the frame's stamp, the
+//!   exposure's mid-point) → the setpoint computed from that frame written to the MAVLink
+//!   socket, as the gateway's tap logs it ([`crate::fly::flight::FlightLog::latencies_from_tap`]),
+//!   over every command of the flights.
 //! - **Missions**: `--missions N` lock-step hall missions (`deploy/missions/hall.toml`'s
-//!   map and world) flown on VO alone, each with a goal drawn from the map's free cells at
-//!   least 6 m from the take-off point and an unmapped person (one of the photographs, a
-//!   0.6 × 1.8 m panel facing the UAV) standing on the longest leg of the path the optimal
-//!   planner finds, 40-60 % along it: one frontal encounter per mission, with the real
-//!   detector in the loop. Success = landed within 0.5 m of the goal (truth) without
-//!   touching anything; an encounter is avoided when the UAV did not touch the person and
-//!   reached the goal; drift = VO's horizontal error at the end.
+//!   map and world) flown on VO alone, `--jobs` at a time. Each has a goal drawn from the
+//!   map's free cells at least 6 m from the take-off point, and up to two unmapped frontal
+//!   obstacles standing on the two longest legs (≥ 3 m) of the path the optimal planner
+//!   finds, 40-60 % along them: a person (one of the photographs, a 0.6 × 1.8 m panel
+//!   facing the UAV), a textured box or a textured pillar, with the real detector in the
+//!   loop. Success = landed within the mission's tolerance of the goal (truth) without
+//!   touching anything; an encounter is avoided when the UAV did not touch that obstacle
+//!   and the mission succeeded (an encounter whose mission failed for any reason counts as
+//!   failed); drift = VO's horizontal error at the end.
 //!
-//! JSON (`--json`): `{"latency_ms_p50", "latency_ms_p99", "missions", "mission_success_pct",
+//! JSON (`--json`, rewritten after every mission so a long run can be read while it goes):
+//! `{"latency_ms_p50", "latency_ms_p99", "missions", "mission_success_pct",
 //! "final_error_m_median", "avoidance_encounters", "avoidance_success_pct"}` plus
-//! `vo_drift_m_median` and `machine`.
+//! `vo_drift_m_median`, `latency_samples`, `missions_flown`, `per_mission` and `machine`.
 
 use std::path::PathBuf;
 
@@ -33,8 +37,10 @@ pub struct Options {
     pub json: Option<PathBuf>,
     pub missions: usize,
     pub seed: u64,
-    /// Skip the real-time latency flight.
-    pub no_latency: bool,
+    /// Real-time hall flights for the latency (0: none).
+    pub latency_flights: usize,
+    /// Lock-step missions flown at the same time.
+    pub jobs: usize,
 }
 
 const PHOTOS: [&str; 3] = ["astronaut.png", "chelsea.png", "coffee.png"];
@@ -59,8 +65,30 @@ fn fly_options(lockstep: bool, out: PathBuf, i: usize) -> Result<fly::Options> {
     })
 }
 
-/// A randomised hall mission: the goal, and the scenario with the person on the path.
-fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usize, seed: u64) -> Result<([f64; 2], Scenario)> {
+/// An unmapped frontal obstacle for an encounter: a person, a box or a pillar (textured).
+fn frontal_obstacle(rng: &mut ChaCha8Rng, position: [f64; 3], heading: f64) -> ObstacleSpec {
+    let (shape, texture) = match rng.random_range(0..4) {
+        // People are what the seed flew at most: half the encounters.
+        0 | 1 => (ShapeSpec::Panel { width: 0.6, height: 1.8 }, PHOTOS[rng.random_range(0..PHOTOS.len())]),
+        2 => (ShapeSpec::Box { length: 0.6, width: rng.random_range(0.6..1.0), height: rng.random_range(1.2..2.0) }, "brick.png"),
+        _ => (ShapeSpec::Pillar { radius: rng.random_range(0.2..0.35), height: 2.5 }, "rocket.jpg"),
+    };
+    ObstacleSpec {
+        shape,
+        position,
+        // Facing the UAV flying along the leg (yaw 0 faces south, seen flying north).
+        yaw_deg: heading.to_degrees(),
+        texture: Some(texture.to_string()),
+        colour: None,
+        m_per_px: None,
+        tint: None,
+        velocity: None,
+    }
+}
+
+/// A randomised hall mission: the goal, the scenario with the unmapped obstacles on the
+/// path, and their indices in the scenario's obstacle list.
+fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usize, seed: u64) -> Result<([f64; 2], Scenario, Vec<usize>)> {
     let mut free = Vec::new();
     for ix in 0..map.width() {
         for iy in 0..map.height() {
@@ -77,35 +105,40 @@ fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usiz
     let path = vnav_planner::plan(map, [0.0, 0.0, -1.5], [goal[0], goal[1], -1.5], PlannerKind::Optimal, &PlannerConfig::default())
         .with_context(|| format!("planning to {goal:?}"))?;
     let w = &path.waypoints;
-    let (k, len) = (1..w.len())
-        .map(|k| (k, (w[k].x - w[k - 1].x).hypot(w[k].y - w[k - 1].y)))
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .context("a path of one point")?;
+    let mut legs: Vec<(usize, f64)> = (1..w.len()).map(|k| (k, (w[k].x - w[k - 1].x).hypot(w[k].y - w[k - 1].y))).collect();
+    legs.sort_by(|a, b| b.1.total_cmp(&a.1));
     let mut s = base.clone();
     s.scenario.seed = seed.wrapping_add(i as u64);
     s.scenario.name = format!("bench-mission-{i}");
-    // The mapped block stays; the unmapped person moves onto the path's longest leg.
+    // The mapped block stays; the unmapped person of the hall is replaced by this mission's.
     s.world.obstacles.retain(|o| !matches!(o.shape, ShapeSpec::Panel { .. }));
-    if len >= 3.0 {
+    let mut unmapped = Vec::new();
+    for &(k, len) in legs.iter().take(2).filter(|(_, len)| *len >= 3.0) {
         let f = rng.random_range(0.4..0.6);
         let (a, b) = (&w[k - 1], &w[k]);
         let heading = (b.y - a.y).atan2(b.x - a.x);
         let off = rng.random_range(-0.1..0.1);
         let n = a.x + f * (b.x - a.x) - off * heading.sin();
         let e = a.y + f * (b.y - a.y) + off * heading.cos();
-        s.world.obstacles.push(ObstacleSpec {
-            shape: ShapeSpec::Panel { width: 0.6, height: 1.8 },
-            position: [n, e, 0.0],
-            // Facing the UAV flying along the leg (yaw 0 faces south, seen flying north).
-            yaw_deg: heading.to_degrees(),
-            texture: Some(PHOTOS[rng.random_range(0..PHOTOS.len())].to_string()),
-            colour: None,
-            m_per_px: None,
-            tint: None,
-            velocity: None,
-        });
+        // Not within 2.5 m of the take-off point, the goal or the other obstacle: an
+        // encounter needs room to see and pass it.
+        let clear = |p: [f64; 2]| (n - p[0]).hypot(e - p[1]) >= 2.5;
+        let others_clear = unmapped.iter().all(|&j: &usize| clear([s.world.obstacles[j].position[0], s.world.obstacles[j].position[1]]));
+        if len * f.min(1.0 - f) < 1.5 || !clear([0.0, 0.0]) || !clear(goal) || !others_clear {
+            continue;
+        }
+        s.world.obstacles.push(frontal_obstacle(rng, [n, e, 0.0], heading));
+        unmapped.push(s.world.obstacles.len() - 1);
     }
-    Ok((goal, s))
+    Ok((goal, s, unmapped))
+}
+
+/// One lock-step mission's result.
+struct Flown {
+    index: usize,
+    summary: Option<crate::fly::flight::Summary>,
+    error: Option<String>,
+    unmapped: Vec<usize>,
 }
 
 pub fn run(o: &Options) -> Result<Value> {
@@ -116,32 +149,86 @@ pub fn run(o: &Options) -> Result<Value> {
     }
     let work = std::env::temp_dir().join(format!("vnav-bench-mission-{}", std::process::id()));
     std::fs::create_dir_all(&work)?;
+    let base_mission = MissionSpec::load(&hall)?;
 
-    let (mut p50, mut p99) = (None, None);
-    if !o.no_latency {
-        let hop = MissionSpec::load(&root.join("deploy/missions/hop.toml"))?;
-        let (s, _) = fly::fly_mission(&hop, &root, &fly_options(false, work.join("latency"), 0)?)?;
-        (p50, p99) = (s.latency_ms_p50, s.latency_ms_p99);
+    let mut latencies = Vec::new();
+    for k in 0..o.latency_flights {
+        eprintln!("bench mission: real-time latency flight {}/{}", k + 1, o.latency_flights);
+        let (_, log) = fly::fly_mission(&base_mission, &root, &fly_options(false, work.join(format!("latency-{k}")), 1000 + k)?)?;
+        latencies.extend(log.latencies_ms);
     }
 
-    let base_mission = MissionSpec::load(&hall)?;
     let base = crate::sim_export::load_scenario(&root.join(&base_mission.scenario))?;
     let map_path = root.join(base_mission.map.as_ref().context("the hall mission has a map")?);
     let map = OccupancyGrid::load(&map_path, 1.0)?;
     let mut rng = ChaCha8Rng::seed_from_u64(o.seed);
-    let (mut ok, mut errors, mut drifts, mut encounters, mut avoided) = (0usize, Vec::new(), Vec::new(), 0usize, 0usize);
+    // Drawn in order first, so the missions do not depend on --jobs.
+    let mut todo = Vec::new();
     for i in 0..o.missions {
-        let (goal, scenario) = randomise(&mut rng, &base, &map, i, o.seed)?;
-        let has_person = scenario.world.obstacles.iter().any(|o| matches!(o.shape, ShapeSpec::Panel { .. }));
+        let (goal, scenario, unmapped) = randomise(&mut rng, &base, &map, i, o.seed)?;
         let scenario_path = work.join(format!("scenario-{i}.toml"));
         std::fs::write(&scenario_path, toml::to_string(&scenario)?)?;
         let mut m = base_mission.clone();
         m.name = format!("bench-mission-{i}");
         m.scenario = scenario_path;
         m.goal = Some(goal);
-        eprintln!("bench mission {}/{}: goal ({:.1}, {:.1}), person on the path: {has_person}", i + 1, o.missions, goal[0], goal[1]);
-        match fly::fly_mission(&m, &root, &fly_options(true, work.join(format!("mission-{i}")), i + 1)?) {
-            Ok((s, _)) => {
+        todo.push((i, m, unmapped));
+    }
+    let queue = std::sync::Mutex::new(todo.into_iter());
+    let flown = std::sync::Mutex::new(Vec::<Flown>::new());
+    let write_json = |flown: &[Flown]| -> Result<Value> {
+        let v = figures(o, &latencies, flown);
+        if let Some(p) = &o.json {
+            std::fs::write(p, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", p.display()))?;
+        }
+        Ok(v)
+    };
+    std::thread::scope(|scope| {
+        for _ in 0..o.jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let Some((i, m, unmapped)) = queue.lock().unwrap().next() else { break };
+                    let r = fly_options(true, work.join(format!("mission-{i}")), i + 1).and_then(|opts| fly::fly_mission(&m, &root, &opts));
+                    let (summary, error) = match r {
+                        Ok((s, _)) => (Some(s), None),
+                        Err(e) => (None, Some(format!("{e:#}"))),
+                    };
+                    let line = match (&summary, &error) {
+                        (Some(s), _) => format!(
+                            "{}, final error {}, {} unmapped obstacle(s), closest {}",
+                            if s.success { "SUCCESS" } else { "FAILED" },
+                            s.final_error_m.map_or("-".into(), |e| format!("{e:.2} m")),
+                            unmapped.len(),
+                            unmapped.iter().map(|&j| s.closest_m.get(j).copied().flatten().map_or("-".into(), |c| format!("{c:.2} m"))).collect::<Vec<_>>().join(", ")
+                        ),
+                        (_, Some(e)) => format!("did not fly: {e}"),
+                        _ => unreachable!(),
+                    };
+                    let mut all = flown.lock().unwrap();
+                    all.push(Flown { index: i, summary, error, unmapped });
+                    eprintln!("bench mission {i} ({} of {} done): {line}", all.len(), o.missions);
+                    if let Err(e) = write_json(&all) {
+                        eprintln!("bench mission: {e:#}");
+                    }
+                }
+            });
+        }
+    });
+    let mut flown = flown.into_inner().unwrap();
+    flown.sort_by_key(|f| f.index);
+    let v = write_json(&flown)?;
+    let _ = std::fs::remove_dir_all(&work);
+    Ok(v)
+}
+
+/// The benchmark's figures over the missions flown so far.
+fn figures(o: &Options, latencies: &[f64], flown: &[Flown]) -> Value {
+    let (mut ok, mut errors, mut drifts, mut encounters, mut avoided) = (0usize, Vec::new(), Vec::new(), 0usize, 0usize);
+    let mut per = Vec::new();
+    for f in flown {
+        encounters += f.unmapped.len();
+        match &f.summary {
+            Some(s) => {
                 ok += s.success as usize;
                 if let Some(e) = s.final_error_m.filter(|_| s.landed) {
                     errors.push(e);
@@ -149,35 +236,35 @@ pub fn run(o: &Options) -> Result<Value> {
                 if let Some(d) = s.vo_final_error_xy_m {
                     drifts.push(d);
                 }
-                if has_person {
-                    encounters += 1;
-                    avoided += (s.obstacles_hit == 0 && s.success) as usize;
+                // Touching one obstacle fails the mission (`success`), so a successful
+                // mission avoided each of its encounters.
+                if s.success {
+                    avoided += f.unmapped.len();
                 }
+                per.push(json!({"mission": f.index, "success": s.success, "final_error_m": s.final_error_m, "vo_drift_m": s.vo_final_error_xy_m,
+                    "unmapped_closest_m": f.unmapped.iter().map(|&j| s.closest_m.get(j).copied().flatten()).collect::<Vec<_>>(),
+                    "detections": s.detections, "replans": s.replans}));
             }
-            Err(e) => {
-                eprintln!("bench mission {i}: failed to fly: {e:#}");
-                encounters += has_person as usize;
-            }
+            None => per.push(json!({"mission": f.index, "success": false, "error": f.error})),
         }
     }
     let pct = |a: usize, b: usize| if b == 0 { None } else { Some(100.0 * a as f64 / b as f64) };
     let med = |v: &[f64]| (!v.is_empty()).then(|| crate::stats::median(v));
-    let v = json!({
-        "latency_ms_p50": p50,
-        "latency_ms_p99": p99,
+    let q = |p: f64| (!latencies.is_empty()).then(|| crate::stats::quantile(latencies, p));
+    json!({
+        "latency_ms_p50": q(0.5),
+        "latency_ms_p99": q(0.99),
+        "latency_samples": latencies.len(),
         "missions": o.missions,
-        "mission_success_pct": pct(ok, o.missions),
+        "missions_flown": flown.len(),
+        "mission_success_pct": pct(ok, flown.len()),
         "final_error_m_median": med(&errors),
         "avoidance_encounters": encounters,
         "avoidance_success_pct": pct(avoided, encounters),
         "vo_drift_m_median": med(&drifts),
+        "per_mission": per,
         "machine": crate::plan::machine(),
-    });
-    let _ = std::fs::remove_dir_all(&work);
-    if let Some(p) = &o.json {
-        std::fs::write(p, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(v)
+    })
 }
 
 pub fn print_table(v: &Value) {
@@ -187,10 +274,11 @@ pub fn print_table(v: &Value) {
     println!("|---|---|---|");
     println!("| latency exposure → setpoint p50 (ms) | {} | |", f("latency_ms_p50"));
     println!("| latency exposure → setpoint p99 (ms) | {} | ≤ 30 |", f("latency_ms_p99"));
-    println!("| missions (lock-step, on VO) | {} | 100 |", v["missions"]);
+    println!("| latency samples | {} | |", v["latency_samples"]);
+    println!("| missions (lock-step, on VO) flown | {} of {} | 100 |", v["missions_flown"], v["missions"]);
     println!("| mission success (%) | {} | |", f("mission_success_pct"));
     println!("| final error median (m) | {} | |", f("final_error_m_median"));
     println!("| VO drift at the end, median (m) | {} | |", f("vo_drift_m_median"));
-    println!("| unmapped frontal obstacles met | {} | ≥ 200 |", v["avoidance_encounters"]);
+    println!("| unmapped frontal obstacles on the paths | {} | ≥ 200 |", v["avoidance_encounters"]);
     println!("| avoided (%) | {} | ≥ 99 |", f("avoidance_success_pct"));
 }

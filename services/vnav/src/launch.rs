@@ -51,6 +51,11 @@ pub struct ServiceSpec {
     /// When this service exits on its own, the launch ends (a mission runner).
     #[serde(default)]
     pub finish: bool,
+    /// Scheduling priority (nice, -20..19): the flight-critical chain camera → VO →
+    /// controller → gateway runs above the rest of the machine (a build, a recorder), as an
+    /// on-board computer would run it. Negative values need root (CAP_SYS_NICE); without it
+    /// the service runs at the default priority, with one log line.
+    pub nice: Option<i32>,
 }
 
 fn default_delay() -> u64 {
@@ -138,6 +143,21 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
     }
     if !spec.set.is_empty() {
         cmd.env(vnav_bus::config::OVERRIDES_ENV, inline_table(&spec.set));
+    }
+    if let Some(n) = spec.nice.map(|n| n.clamp(-20, 19)) {
+        if n < 0 && unsafe { libc::geteuid() } != 0 {
+            eprintln!("launch: {}: nice {n} needs root; it runs at the default priority", spec.name);
+        } else {
+            use std::os::unix::process::CommandExt;
+            // In the child before exec: Linux priorities are per thread, and every thread the
+            // service starts inherits this one's.
+            unsafe {
+                cmd.pre_exec(move || {
+                    libc::setpriority(libc::PRIO_PROCESS, 0, n);
+                    Ok(())
+                });
+            }
+        }
     }
     let mut child = cmd.spawn().with_context(|| format!("starting {} ({})", spec.name, spec.command))?;
     for stream in [child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), child.stderr.take().map(|s| Box::new(s) as _)]

@@ -325,8 +325,8 @@ enum BenchCmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
-    /// The closed loop end to end: latency camera → setpoint, randomised lock-step missions on
-    /// VO with an unmapped person on each path (real services, real detector).
+    /// The closed loop end to end: latency camera → setpoint on the wire, randomised lock-step
+    /// missions on VO with unmapped frontal obstacles on each path (real services, real detector).
     Mission {
         #[arg(long)]
         json: Option<PathBuf>,
@@ -334,9 +334,13 @@ enum BenchCmd {
         missions: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Skip the real-time latency flight.
-        #[arg(long)]
-        no_latency: bool,
+        /// Real-time hall flights timed for the latency (0: none).
+        #[arg(long, default_value_t = 1)]
+        latency_flights: usize,
+        /// Lock-step missions flown at the same time (each flight's chain is serial, so two
+        /// use a 2-core machine better than one).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
     },
     /// Simulator: physics steps per second, render time per frame of both cameras.
     Sim {
@@ -439,8 +443,8 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, no_latency } } => {
-            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, no_latency })?;
+        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs } } => {
+            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs })?;
             bench_mission::print_table(&v);
             if let Some(p) = json {
                 println!("wrote {}", p.display());

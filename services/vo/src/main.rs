@@ -67,9 +67,11 @@ fn main() -> Result<()> {
                         VoStatus::Degraded => MsgStatus::Degraded,
                         VoStatus::Lost => MsgStatus::Lost,
                     },
+                    // Frame → pose: a new keyframe's detection comes after the publish.
                     processing_ms: t0.elapsed().as_secs_f64() * 1e3,
                 };
                 poses.publish(&msg)?;
+                service.finish()?;
                 }
             }
             Event::Input(1) => {

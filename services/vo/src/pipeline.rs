@@ -359,6 +359,17 @@ struct Reference {
     h_last: Matrix3<f64>,
 }
 
+/// A keyframe decided on but not yet described ([`VisualOdometry::process_deferring`]): the
+/// frame as the pipeline saw it (corrected, undistorted) and its world-to-frame homography.
+struct PendingReference {
+    mat: Mat,
+    data: Vec<u8>,
+    width: usize,
+    height: usize,
+    h_world: Matrix3<f64>,
+    pyramid: Option<Pyramid>,
+}
+
 /// What a successful frame-to-reference step found.
 struct StepFit {
     h: Matrix3<f64>,
@@ -391,6 +402,8 @@ pub struct VisualOdometry {
     /// Tracking: image motion last frame → this frame, the prediction for
     /// the next (constant velocity in the image).
     step_motion: Matrix3<f64>,
+    /// A new keyframe whose feature detection waits for [`VisualOdometry::finish_reference`].
+    pending: Option<PendingReference>,
 }
 
 fn pts(kps: &[Keypoint], idx: impl Iterator<Item = usize>) -> Vec<Point2<f64>> {
@@ -427,6 +440,7 @@ impl VisualOdometry {
             buf: Vec::new(),
             key_pyramid: None,
             step_motion: Matrix3::identity(),
+            pending: None,
         })
     }
 
@@ -460,6 +474,7 @@ impl VisualOdometry {
         self.degraded_run = 0;
         self.key_pyramid = None;
         self.step_motion = Matrix3::identity();
+        self.pending = None;
     }
 
     fn hold(&mut self, stamp_ns: u64, reason: DegradeReason, quality: Quality) -> VoEstimate {
@@ -491,6 +506,35 @@ impl VisualOdometry {
     /// camera's) or OpenCV failures; unusable frames are not errors but
     /// `Degraded` estimates.
     pub fn process(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements) -> Result<VoEstimate, VoError> {
+        let e = self.process_frame(frame, stamp_ns, aux, false)?;
+        self.finish_reference()?;
+        Ok(e)
+    }
+
+    /// As [`VisualOdometry::process`], but when this frame becomes the new keyframe of the
+    /// tracking configurations, its feature detection (the slow part of such a frame) is left
+    /// for [`VisualOdometry::finish_reference`]: the estimate can be published first, and the
+    /// keyframe is finished in the time before the next frame. The estimates are the same as
+    /// `process`'s; a pending keyframe is finished at the next frame's start at the latest.
+    pub fn process_deferring(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements) -> Result<VoEstimate, VoError> {
+        self.process_frame(frame, stamp_ns, aux, true)
+    }
+
+    /// Detects and describes the features of a keyframe left pending by
+    /// [`VisualOdometry::process_deferring`] and makes it the reference. True when there was one.
+    pub fn finish_reference(&mut self) -> Result<bool, VoError> {
+        let Some(p) = self.pending.take() else { return Ok(false) };
+        let img = GrayImage { data: &p.data, width: p.width, height: p.height, stride: p.width };
+        let features = detect_describe(&mut self.detector, &self.freak, &p.mat, &img)?;
+        let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
+        self.reference = Some(Reference { features, h_world: p.h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
+        self.previous = None;
+        self.key_pyramid = p.pyramid;
+        Ok(true)
+    }
+
+    fn process_frame(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, defer: bool) -> Result<VoEstimate, VoError> {
+        self.finish_reference()?;
         frame.validate()?;
         if frame.width != self.camera.width as usize || frame.height != self.camera.height as usize {
             return Err(VoError::InvalidInput(format!(
@@ -531,7 +575,7 @@ impl VisualOdometry {
         self.buf = buf;
         let data = mat.data_bytes()?.to_vec();
         let img = GrayImage { data: &data, width: w, height: h, stride: w };
-        let result = self.step(&mat, &img, stamp_ns, aux, &mut quality);
+        let result = self.step(&mat, &img, stamp_ns, aux, &mut quality, defer);
         result.map(|r| r.unwrap_or_else(|reason| self.hold(stamp_ns, reason, quality)))
     }
 
@@ -560,9 +604,9 @@ impl VisualOdometry {
         }
     }
 
-    fn step(&mut self, mat: &Mat, img: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, quality: &mut Quality) -> Result<Result<VoEstimate, DegradeReason>, VoError> {
+    fn step(&mut self, mat: &Mat, img: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, quality: &mut Quality, defer: bool) -> Result<Result<VoEstimate, DegradeReason>, VoError> {
         let tracking = self.config.tracking.enabled && self.config.keyframe.enabled;
-        let pyramid = if tracking { Some(Pyramid::new(img, self.config.tracking.tracker.levels)) } else { None };
+        let mut pyramid = if tracking { Some(Pyramid::new(img, self.config.tracking.tracker.levels)) } else { None };
 
         // Initialisation: ⁰H_w (Eq. 3.17) on the first usable frame.
         if self.reference.is_none() {
@@ -712,7 +756,15 @@ impl VisualOdometry {
                 || fit.inliers < kf.min_inliers
                 || (fit.inliers as f64) < kf.min_inlier_fraction * first as f64
                 || overlap < kf.min_overlap;
-            if refresh {
+            if refresh && cur_features.is_none() && tracking && self.config.tracking.keyframe_template {
+                // Tracked frame: its detection is the keyframe's only extra work, done now or
+                // (`defer`) after the estimate has gone out.
+                new_reference = true;
+                self.pending = Some(PendingReference { mat: mat.try_clone()?, data: img.data.to_vec(), width: img.width, height: img.height, h_world, pyramid: pyramid.take() });
+                if !defer {
+                    self.finish_reference()?;
+                }
+            } else if refresh {
                 let features = match cur_features.take() {
                     Some(f) => f,
                     None => detect_describe(&mut self.detector, &self.freak, mat, img)?,
@@ -730,7 +782,7 @@ impl VisualOdometry {
             self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             new_reference = true;
         }
-        if tracking && (new_reference || !self.config.tracking.keyframe_template) {
+        if tracking && pyramid.is_some() && (new_reference || !self.config.tracking.keyframe_template) {
             self.key_pyramid = pyramid;
         }
         let e = pose.euler();

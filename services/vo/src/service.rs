@@ -175,7 +175,8 @@ impl VoService {
             }
             self.vo = Some(vo);
         }
-        let mut est = self.vo.as_mut().unwrap().process(frame, stamp_ns, &self.aux)?;
+        // The keyframe's detection waits for `finish`, after the pose has gone out.
+        let mut est = self.vo.as_mut().unwrap().process_deferring(frame, stamp_ns, &self.aux)?;
         // Fused: a frame that fails the checks keeps the last pose (Algorithm 1), but the
         // altitude is measured, so it follows the sensor. A held z far from the real altitude
         // (the camera seeing nothing during a fast climb) would have the controller climb or
@@ -187,6 +188,15 @@ impl VoService {
             est.position_ned[2] = -a;
         }
         Ok((est, note))
+    }
+
+    /// The work of the last frame left until its pose was published (a new keyframe's
+    /// features). Call after publishing; the next `on_frame` does it first otherwise.
+    pub fn finish(&mut self) -> Result<(), VoError> {
+        if let Some(vo) = self.vo.as_mut() {
+            vo.finish_reference()?;
+        }
+        Ok(())
     }
 }
 

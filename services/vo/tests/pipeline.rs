@@ -209,3 +209,29 @@ fn altitude_from_a_chessboard_pattern() {
     let tex = bytes(&scene.render(&hw, 640, 480));
     assert!(vnav_vo::pattern::chessboard_altitude(&GrayImage::packed(&tex, 640, 480).unwrap(), (9, 6), 0.06, &cam).unwrap().is_none());
 }
+
+#[test]
+fn deferred_keyframes_give_the_same_estimates() {
+    // The service publishes a pose before describing a new keyframe
+    // (`process_deferring` + `finish_reference`): the estimates must be those of `process`.
+    let scene = Scene::new("gravel.png", 0.006);
+    let n = 20;
+    let cfg = VoConfig { initial_altitude_m: Some(2.0), ..VoConfig::fast_fused() };
+    let (mut plain, mut deferring) = (VisualOdometry::new(cfg.clone(), camera()).unwrap(), VisualOdometry::new(cfg, camera()).unwrap());
+    let mut finished = 0;
+    for i in 0..n {
+        let data = frame(&scene, i, n);
+        let img = GrayImage::packed(&data, W as usize, H as usize).unwrap();
+        let (p, e) = truth(i, n);
+        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) };
+        let a = plain.process(&img, i as u64 * 33_333_333, &aux).unwrap();
+        let b = deferring.process_deferring(&img, i as u64 * 33_333_333, &aux).unwrap();
+        assert_eq!(a, b, "frame {i}");
+        // Every other keyframe is left for the next frame's start to finish.
+        if i % 2 == 0 && deferring.finish_reference().unwrap() {
+            assert!(b.new_reference && i > 0, "frame {i}: a pending keyframe that the estimate did not announce");
+            finished += 1;
+        }
+    }
+    assert!(finished > 0, "the flight made no keyframe after the first: the test does not test deferral");
+}

@@ -108,6 +108,9 @@ pub struct FlightLog {
     pub vo_lost: u64,
     /// Camera exposure → controller command (ms), real time only.
     pub latencies_ms: Vec<f64>,
+    /// CLOCK_MONOTONIC when the mission was started and when the vehicle was down again.
+    pub flying_since_ns: Option<u64>,
+    pub flying_until_ns: Option<u64>,
 }
 
 impl FlightLog {
@@ -121,8 +124,22 @@ impl FlightLog {
             self.vo.push(TrackPoint { t_ns, p });
         }
     }
-    pub fn latency(&mut self, ns: u64) {
-        self.latencies_ms.push(ns as f64 * 1e-6);
+    /// The latencies exposure → setpoint on the wire of the flight, from the gateway's tap
+    /// (`exposure_ns,wire_ns` rows, CLOCK_MONOTONIC): the rows sent while flying.
+    pub fn latencies_from_tap(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
+        use anyhow::Context;
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading the gateway's latency log {}", path.display()))?;
+        let (from, until) = (self.flying_since_ns.unwrap_or(0), self.flying_until_ns.unwrap_or(u64::MAX));
+        for (i, line) in text.lines().enumerate() {
+            let mut f = line.split(',').map(str::parse::<u64>);
+            let (Some(Ok(exposure)), Some(Ok(wire)), None) = (f.next(), f.next(), f.next()) else {
+                anyhow::bail!("{}:{}: not `exposure_ns,wire_ns`: {line:?}", path.display(), i + 1);
+            };
+            if (from..=until).contains(&wire) && exposure <= wire {
+                self.latencies_ms.push((wire - exposure) as f64 * 1e-6);
+            }
+        }
+        Ok(())
     }
     pub fn plan(&mut self, w: Vec<[f64; 3]>) {
         self.plans.push(w);
@@ -212,6 +229,7 @@ impl FlightLog {
             detections: encounters,
             avoidance_manoeuvres: self.avoid_starts.len(),
             min_clearance_m: min_clearance,
+            closest_m: closest,
             collided,
             replans: self.plans.len().saturating_sub(1),
             vo_degraded_frames: self.vo_degraded,
@@ -248,6 +266,9 @@ pub struct Summary {
     pub avoidance_manoeuvres: usize,
     /// Closest horizontal approach of the truth to any obstacle below the UAV's altitude.
     pub min_clearance_m: Option<f64>,
+    /// Per obstacle of the scenario, in its order: the closest the UAV came (None: it was
+    /// always above it, or did not fly).
+    pub closest_m: Vec<Option<f64>>,
     pub collided: bool,
     pub replans: usize,
     pub vo_degraded_frames: u64,

@@ -118,7 +118,7 @@ impl MissionSpec {
 }
 
 /// How the flight is clocked and what the controller flies on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct FlyOptions {
     pub lockstep: bool,
     /// Fly on the simulator's truth instead of `vo/pose` (a yardstick for the VO's share of
@@ -129,6 +129,8 @@ pub struct FlyOptions {
     pub mavlink_port: Option<u16>,
     /// The bridge's zenoh listen port on 127.0.0.1.
     pub link_port: Option<u16>,
+    /// The gateway's latency tap (`latency_log`): exposure → setpoint on the wire.
+    pub latency_log: Option<std::path::PathBuf>,
 }
 
 fn is(s: &ServiceSpec, command: &str) -> bool {
@@ -190,6 +192,11 @@ pub fn derive_setup(mut deploy: DeployFile, mission: &MissionSpec, opts: FlyOpti
         if is(s, "vnav-planner") {
             set(s, "pose_source", pose_source);
         }
+        if is(s, "vnav-gateway")
+            && let Some(p) = &opts.latency_log
+        {
+            set(s, "latency_log", p.to_string_lossy().into_owned());
+        }
         if is(s, "vnav-gateway") && opts.lockstep {
             set(s, "setpoint_clock", "commands");
             set(s, "stale_ms", 5000);
@@ -231,13 +238,13 @@ mod tests {
     #[test]
     fn lockstep_setup_sets_the_clock_everywhere() {
         let d: DeployFile = toml::from_str(SETUP).unwrap();
-        let d = derive_setup(d, &mission(), FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None }).unwrap();
+        let d = derive_setup(d, &mission(), FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None, ..Default::default() }).unwrap();
         assert_eq!(d.services[0].args, ["--scenario", "deploy/scenarios/b.toml", "--clock", "lockstep"]);
         assert_eq!(d.services[1].set["step_on"].as_str(), Some("pose"));
         assert_eq!(d.services[1].set["pose_source"].as_str(), Some("vo/pose"));
         assert_eq!(d.services[2].set["setpoint_clock"].as_str(), Some("commands"));
         let d: DeployFile = toml::from_str(SETUP).unwrap();
-        let d = derive_setup(d, &mission(), FlyOptions { lockstep: false, on_truth: true, mavlink_port: Some(15001), link_port: Some(17001) }).unwrap();
+        let d = derive_setup(d, &mission(), FlyOptions { lockstep: false, on_truth: true, mavlink_port: Some(15001), link_port: Some(17001), ..Default::default() }).unwrap();
         assert_eq!(d.services[0].args[3], "realtime");
         assert_eq!(d.services[0].args[4..], ["--mavlink", "udpin:127.0.0.1:15001"]);
         assert_eq!(d.services[2].set["address"].as_str(), Some("udpout:127.0.0.1:15001"));
@@ -257,6 +264,6 @@ mod tests {
         let m = MissionSpec::from_toml_str("[mission]\nname = 'm'\nscenario = 's'\nwaypoints = [[0.0, 0.0, -1.0], [4.0, 1.0, -1.0]]\n").unwrap();
         assert_eq!(m.goal_ne(), [4.0, 1.0]);
         let d: DeployFile = toml::from_str("[deploy]\nname = 'x'\n[[service]]\nname = 'c'\ncommand = 'vnav-controller'\n").unwrap();
-        assert!(format!("{:#}", derive_setup(d, &m, FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None }).unwrap_err()).contains("exactly one vnav-sim"));
+        assert!(format!("{:#}", derive_setup(d, &m, FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None, ..Default::default() }).unwrap_err()).contains("exactly one vnav-sim"));
     }
 }

@@ -60,9 +60,16 @@ pub fn run(o: &Options) -> Result<Summary> {
 /// path is not used): the summary and the log.
 pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
     let setup_path = root.join(&mission.setup);
+    let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    // Real time: the gateway logs when each command's setpoint leaves on MAVLink.
+    let latency_log = if o.lockstep { None } else { Some(std::path::absolute(out_dir.join("latency.csv"))?) };
+    if let Some(p) = &latency_log {
+        let _ = std::fs::remove_file(p);
+    }
     let deploy = DeployFile::load(&setup_path)?;
-    let deploy = mission::derive_setup(deploy, mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port })
-        .with_context(|| format!("setup {}", setup_path.display()))?;
+    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port, latency_log: latency_log.clone() };
+    let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
@@ -70,8 +77,6 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
         Some(p) => Some(vnav_planner::OccupancyGrid::load(p, 1.0).with_context(|| format!("map {}", p.display()))?),
         None => None,
     };
-    let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let mut deploy = deploy;
     if let Some(v) = &o.vehicle {
         deploy.deploy.vehicle = v.clone();
@@ -97,8 +102,11 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
     services_stop.store(true, Ordering::Relaxed);
     let launched = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))?;
-    let (log, landed) = flown?;
+    let (mut log, landed) = flown?;
     launched?;
+    if let Some(p) = &latency_log {
+        log.latencies_from_tap(p)?;
+    }
 
     let s = log.summary(mission.goal_ne(), mission.goal_tolerance_m, mission.vehicle_radius_m, &obstacles, landed);
     let svg = out_dir.join("flight.svg");
@@ -153,9 +161,6 @@ fn watch(
     let mut waypoint = 0u32;
     let mut last_print = Instant::now();
     let mut landed_since: Option<Instant> = None;
-    // Exposure stamps of recent poses by seq, for the latency exposure → command (real time
-    // only: lock-step stamps are simulated time).
-    let mut exposures = std::collections::VecDeque::<(u64, u64)>::new();
     let timeout = Duration::from_secs_f64(mission.timeout_s);
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -170,10 +175,6 @@ fn watch(
         }
         while let Some(p) = vo.recv()? {
             vo_seen = true;
-            if exposures.len() == 256 {
-                exposures.pop_front();
-            }
-            exposures.push_back((p.stamp.seq, p.stamp.stamp_ns));
             if phase == Phase::Flying {
                 log.vo(p.stamp.stamp_ns, p.position, p.status == VoStatus::Degraded, p.status == VoStatus::Lost);
             }
@@ -190,14 +191,6 @@ fn watch(
             }
         }
         while let Some(c) = commands.recv()? {
-            let received = monotonic_ns();
-            if !lockstep
-                && phase == Phase::Flying
-                && c.mode != ControlMode::Hover
-                && let Some(&(_, exposed)) = exposures.iter().find(|(seq, _)| *seq == c.source_seq)
-            {
-                log.latency(received.saturating_sub(exposed));
-            }
             mode = c.mode;
             waypoint = c.waypoint_index;
             if phase == Phase::Flying {
@@ -240,6 +233,7 @@ fn watch(
                     eprintln!("fly: start");
                     phase = Phase::Flying;
                     phase_since = Instant::now();
+                    log.flying_since_ns = Some(monotonic_ns());
                 } else if phase_since.elapsed() > PATH_TIMEOUT {
                     bail!("no path from the planner within {} s (see the planner's log line above)", PATH_TIMEOUT.as_secs());
                 }
@@ -254,6 +248,7 @@ fn watch(
                 landed_since = if down { landed_since.or(Some(Instant::now())) } else { None };
                 if down && (!armed || landed_since.is_some_and(|t| t.elapsed() > Duration::from_secs(3))) {
                     eprintln!("fly: landed");
+                    log.flying_until_ns = Some(monotonic_ns());
                     return Ok((log, true));
                 }
                 if phase_since.elapsed() > timeout {
