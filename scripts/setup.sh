@@ -8,6 +8,7 @@ packages=(
   libopencv-dev                       # OpenCV 4.6 (imgproc, features2d, calib3d, videoio, ...)
   iproute2 iptables                   # ip netns, tc, packet loss for the link tests
   python3-venv                        # pymavlink for the autopilot tests
+  openssl                             # deploy/certs/make-certs.sh (the secured link)
 )
 missing=()
 for p in "${packages[@]}"; do

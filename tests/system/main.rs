@@ -8,5 +8,6 @@ mod link;
 mod obstacle;
 mod planning;
 mod records;
+mod security;
 mod sim;
 mod vo;

@@ -1,11 +1,19 @@
 //! The bridge's TOML config (a `[link]` table under `deploy/`) and the zenoh
 //! config made from it. Multicast scouting is always off: nothing may leave
 //! the host unless an explicit endpoint says so.
+//!
+//! The secured link (issue 5): `[link.tls]` gives this host's identity (a certificate
+//! of our CA, `deploy/certs/make-certs.sh`) and turns on mutual TLS: every endpoint must then
+//! be `tls/`, and a peer without a certificate of the same CA cannot connect at all.
+//! `[link.access.<identity>]` tables say what each identity may publish to / read from this
+//! host ([`crate::access`]); with them zenoh's ACL is on and denies everything else.
 
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use serde::Deserialize;
+
+use crate::access::{self, Access};
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -27,6 +35,9 @@ pub struct LinkConfig {
     /// Mutual TLS for the link (issue: secured link).
     #[serde(default)]
     pub tls: Option<Tls>,
+    /// Access control by certificate identity (needs `tls`); absent = no ACL.
+    #[serde(default)]
+    pub access: Option<Access>,
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -48,9 +59,31 @@ pub struct Export {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Tls {
+    /// The CA every peer's certificate must be signed by (`ca.pem`).
     pub root_ca_certificate: PathBuf,
+    /// This host's certificate (`<role>.pem`, CN = the role) and its key (`<role>.key`).
     pub certificate: PathBuf,
     pub private_key: PathBuf,
+    /// When connecting, check that the listener's certificate names the host connected to
+    /// (its SANs: make-certs.sh `drone=IP:…`). Off only for a listener whose address is not
+    /// known when the certificates are made.
+    #[serde(default = "yes")]
+    pub verify_name: bool,
+}
+
+impl Tls {
+    /// Each file must be there and readable: one line naming the missing one (zenoh would
+    /// only fail later, when the listener or the first connection is made).
+    pub fn check_files(&self) -> Result<()> {
+        for (key, path) in
+            [("root_ca_certificate", &self.root_ca_certificate), ("certificate", &self.certificate), ("private_key", &self.private_key)]
+        {
+            if let Err(e) = std::fs::File::open(path) {
+                bail!("link.tls.{key}: cannot read {}: {e} (make the certificates with deploy/certs/make-certs.sh)", path.display());
+            }
+        }
+        Ok(())
+    }
 }
 
 fn default_mode() -> String {
@@ -59,10 +92,13 @@ fn default_mode() -> String {
 fn one() -> u32 {
     1
 }
+fn yes() -> bool {
+    true
+}
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None }
+        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None, access: None }
     }
 }
 
@@ -92,11 +128,23 @@ impl LinkConfig {
                 bail!("topic {} is both exported and imported: the bridge would echo it back", e.topic);
             }
         }
+        if self.tls.is_some() {
+            // A plain endpoint beside the TLS ones would be a way in without a certificate.
+            if let Some(ep) = self.listen.iter().chain(&self.connect).find(|ep| !ep.starts_with("tls/")) {
+                bail!("endpoint {ep:?}: with [link.tls] every listen/connect endpoint must be tls/…");
+            }
+        }
+        if let Some(a) = &self.access {
+            if self.tls.is_none() {
+                bail!("[link.access] needs [link.tls]: identities are the peers' certificate names");
+            }
+            access::validate(a)?;
+        }
         Ok(())
     }
 
     /// The zenoh config: mode, explicit endpoints, multicast scouting off,
-    /// shared memory off (the link is a network path), TLS when configured.
+    /// shared memory off (the link is a network path), mutual TLS and the ACL when configured.
     pub fn zenoh_config(&self) -> Result<zenoh::Config> {
         self.validate()?;
         let mut c = zenoh::Config::default();
@@ -108,6 +156,7 @@ impl LinkConfig {
         set(&mut c, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
         set(&mut c, "connect/endpoints", serde_json::to_string(&self.connect)?)?;
         if let Some(t) = &self.tls {
+            t.check_files()?;
             let p = |p: &PathBuf| serde_json::to_string(&p.display().to_string()).unwrap();
             set(&mut c, "transport/link/tls/root_ca_certificate", p(&t.root_ca_certificate))?;
             set(&mut c, "transport/link/tls/listen_certificate", p(&t.certificate))?;
@@ -115,6 +164,10 @@ impl LinkConfig {
             set(&mut c, "transport/link/tls/connect_certificate", p(&t.certificate))?;
             set(&mut c, "transport/link/tls/connect_private_key", p(&t.private_key))?;
             set(&mut c, "transport/link/tls/enable_mtls", "true".into())?;
+            set(&mut c, "transport/link/tls/verify_name_on_connect", t.verify_name.to_string())?;
+        }
+        if let Some(a) = &self.access {
+            set(&mut c, "access_control", access::zenoh_acl(a)?.to_string())?;
         }
         Ok(c)
     }
@@ -184,6 +237,107 @@ mod tests {
         c.export[0].jpeg_quality = None;
         c.mode = "satellite".into();
         assert!(c.validate().is_err());
+    }
+
+    /// A secured drone's `[link]` with its three (dummy) certificate files in `dir`.
+    fn secured(dir: &std::path::Path) -> LinkConfig {
+        std::fs::create_dir_all(dir).unwrap();
+        for f in ["ca.pem", "drone.pem", "drone.key"] {
+            std::fs::write(dir.join(f), "x").unwrap();
+        }
+        let d = dir.display();
+        let f: BridgeFile = toml::from_str(&format!(
+            r#"
+            [link]
+            listen = ["tls/127.0.0.1:7448"]
+            import = ["mission/*"]
+            [link.tls]
+            root_ca_certificate = "{d}/ca.pem"
+            certificate = "{d}/drone.pem"
+            private_key = "{d}/drone.key"
+            [link.access.ground]
+            publish = ["mission/*"]
+            read = ["camera/down/frame", "health/*"]
+            [link.access.monitor]
+            read = ["camera/down/frame"]
+            "#
+        ))
+        .unwrap();
+        f.link
+    }
+
+    fn tmp(tag: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("vnav-link-config-{tag}-{}", std::process::id()))
+    }
+
+    #[test]
+    fn tls_and_access_become_zenoh_mtls_and_acl() {
+        let dir = tmp("ok");
+        let link = secured(&dir);
+        assert!(link.tls.as_ref().unwrap().verify_name, "name verification is on by default");
+        let c = link.zenoh_config().unwrap();
+        let get = |k: &str| serde_json::from_str::<serde_json::Value>(&c.get_json(k).unwrap()).unwrap();
+        assert_eq!(get("transport/link/tls/enable_mtls"), true);
+        assert_eq!(get("transport/link/tls/verify_name_on_connect"), true);
+        assert_eq!(get("transport/link/tls/root_ca_certificate"), format!("{}/ca.pem", dir.display()));
+        assert_eq!(get("transport/link/tls/connect_certificate"), format!("{}/drone.pem", dir.display()));
+        assert_eq!(get("transport/link/tls/listen_private_key"), format!("{}/drone.key", dir.display()));
+        // zenoh parsed our ACL into its own types: the values survive the round trip.
+        assert_eq!(get("access_control/enabled"), true);
+        assert_eq!(get("access_control/default_permission"), "deny");
+        let subjects = get("access_control/subjects");
+        let names: Vec<&str> = subjects.as_array().unwrap().iter().map(|s| s["cert_common_names"][0].as_str().unwrap()).collect();
+        assert_eq!(names, ["ground", "monitor"]);
+        let rules = get("access_control/rules");
+        let ground_publish = rules.as_array().unwrap().iter().find(|r| r["id"] == "ground-publish").unwrap();
+        assert_eq!(ground_publish["key_exprs"][0], "vnav/*/mission/**");
+        assert!(rules.as_array().unwrap().iter().all(|r| r["id"] != "monitor-publish"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_missing_certificate_is_named_in_one_line() {
+        let dir = tmp("missing");
+        let link = secured(&dir);
+        std::fs::remove_file(dir.join("drone.key")).unwrap();
+        let e = link.zenoh_config().unwrap_err().to_string();
+        assert!(e.starts_with("link.tls.private_key: cannot read ") && e.contains("drone.key"), "{e}");
+        assert!(e.contains("make-certs.sh") && !e.contains('\n'), "{e}");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_secured_link_refuses_plain_endpoints_and_access_without_tls() {
+        let dir = tmp("plain");
+        let mut link = secured(&dir);
+        link.connect.push("tcp/10.0.0.2:7447".into());
+        let e = link.validate().unwrap_err().to_string();
+        assert!(e.contains("tcp/10.0.0.2:7447") && e.contains("tls/"), "{e}");
+        link.connect.clear();
+        link.tls = None;
+        link.listen = vec!["tcp/127.0.0.1:7447".into()];
+        assert!(link.validate().unwrap_err().to_string().contains("[link.access] needs [link.tls]"));
+        let bad: Result<BridgeFile, _> = toml::from_str("[link.access.ground]\npublish = [\"mission/*\"]\nwrite = [\"vo/pose\"]\n");
+        assert!(bad.unwrap_err().to_string().contains("unknown field `write`"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn the_secured_deploy_examples_are_valid() {
+        for (name, text) in [
+            ("secure-drone", include_str!("../../../deploy/link/secure-drone.toml")),
+            ("secure-ground", include_str!("../../../deploy/link/secure-ground.toml")),
+        ] {
+            let f: BridgeFile = toml::from_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            f.link.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            let access = f.link.access.as_ref().expect("a secured example has access control");
+            // What this host imports, the peer's grant must let it publish (see crate::access).
+            let publisher = if name == "secure-drone" { "ground" } else { "drone" };
+            for i in &f.link.import {
+                assert!(access[publisher].publish.iter().any(|p| patterns_overlap(p, i) && (p == i || p.ends_with("/*"))), "{name}: import {i} not granted to {publisher}");
+            }
+            access::zenoh_acl(access).unwrap();
+        }
     }
 
     #[test]

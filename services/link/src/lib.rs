@@ -10,6 +10,7 @@
 //!
 //! zenoh keys carry the vehicle namespace: `vnav/<vehicle>/<topic>`.
 
+pub mod access;
 pub mod bridge;
 pub mod compress;
 pub mod config;

@@ -1,0 +1,179 @@
+//! The secured link (issue 5): a drone bridge with mutual TLS and zenoh's access control by
+//! certificate identity (deploy/certs/make-certs.sh, `[link.tls]`, `[link.access.*]`), probed
+//! over loopback by peers with and without the right certificates. Each peer is a plain zenoh
+//! session built here from zenoh's own config keys, not from our config code.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use vnav_schemas::{MissionAction, MissionCommand, Stamp, topics};
+use vnav_tests::{Proc, cmd, unique_vehicle};
+use zenoh::Wait;
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vnav-security-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs deploy/certs/make-certs.sh into `out` for `roles`.
+fn make_certs(out: &Path, roles: &[&str]) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/certs/make-certs.sh");
+    let o = Command::new("bash").arg(&script).arg(out).args(roles).output().expect("running make-certs.sh");
+    assert!(o.status.success(), "make-certs.sh failed (is openssl installed? scripts/setup.sh):\n{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A peer session connecting to `endpoint`, trusting the CA certificate `trust` (TLS) and,
+/// with `cert` = (dir, role), presenting `dir/role.pem` (mutual TLS).
+fn peer(endpoint: &str, trust: Option<&Path>, cert: Option<(&Path, &str)>) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).unwrap_or_else(|e| panic!("{k} = {v}: {e}"));
+    set(&mut c, "mode", "\"peer\"".into());
+    set(&mut c, "scouting/multicast/enabled", "false".into());
+    set(&mut c, "connect/endpoints", format!("[\"{endpoint}\"]"));
+    if let Some(ca) = trust {
+        set(&mut c, "transport/link/tls/root_ca_certificate", format!("\"{}\"", ca.display()));
+    }
+    if let Some((d, role)) = cert {
+        set(&mut c, "transport/link/tls/connect_certificate", format!("\"{}/{role}.pem\"", d.display()));
+        set(&mut c, "transport/link/tls/connect_private_key", format!("\"{}/{role}.key\"", d.display()));
+        set(&mut c, "transport/link/tls/enable_mtls", "true".into());
+    }
+    zenoh::open(c).wait().expect("opening a zenoh peer session")
+}
+
+struct Probe {
+    name: &'static str,
+    session: zenoh::Session,
+    frames: Arc<AtomicUsize>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    /// The seq its mission commands carry.
+    seq: u64,
+}
+
+#[test]
+fn only_certified_peers_read_and_only_the_ground_commands() {
+    let v = unique_vehicle("sec");
+    let certs = dir("certs");
+    make_certs(&certs, &["drone", "ground", "monitor", "stranger"]);
+    // An impostor: a certificate named "ground", but from a CA the drone does not trust.
+    let rogue = dir("rogue");
+    make_certs(&rogue, &["ground"]);
+
+    let port = 27000 + (std::process::id() % 1000) as u16;
+    let c = |f: &str| certs.join(f).display().to_string();
+    let cfg = dir("cfg").join("drone.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[link]\nmode = \"peer\"\nlisten = [\"tls/127.0.0.1:{port}\"]\nimport = [\"mission/plan\", \"mission/command\"]\n\
+             [link.tls]\nroot_ca_certificate = \"{}\"\ncertificate = \"{}\"\nprivate_key = \"{}\"\n\
+             [link.access.ground]\npublish = [\"mission/*\"]\nread = [\"camera/down/frame\", \"vo/pose\"]\n\
+             [link.access.monitor]\nread = [\"camera/down/frame\"]\n\
+             [[link.export]]\ntopic = \"camera/down/frame\"\n",
+            c("ca.pem"),
+            c("drone.pem"),
+            c("drone.key")
+        ),
+    )
+    .unwrap();
+    let mut c = cmd("vnav-bridge", &v);
+    c.args(["--config"]).arg(&cfg);
+    let mut bridge = Proc::spawn(c, "bridge-drone");
+    let mut c = cmd("vnav-testpeer", &v);
+    c.args(["pub-frames", "camera/down/frame", "0", "0", "15"]);
+    let frames = Proc::spawn(c, "drone-frames");
+    frames.expect_ready();
+
+    // The vehicle's local bus: what reaches it is what could make the drone move.
+    let bus = vnav_bus::Bus::new(&format!("test-sec-{}", std::process::id()), &v).unwrap();
+    let missions = vnav_bus::Subscriber::new(&bus, &topics::MISSION_COMMAND, Default::default()).unwrap();
+
+    let tls = format!("tls/127.0.0.1:{port}");
+    let ca = certs.join("ca.pem");
+    let (ours, theirs) = (certs.as_path(), rogue.as_path());
+    let probes: Vec<Probe> = [
+        ("plain tcp, no TLS", format!("tcp/127.0.0.1:{port}"), None, None, 101),
+        ("TLS without a certificate", tls.clone(), Some(ca.as_path()), None, 102),
+        // Trusts our CA, so it could talk to the drone, but its "ground" is signed by another.
+        ("\"ground\" from another CA", tls.clone(), Some(ca.as_path()), Some((theirs, "ground")), 103),
+        ("stranger (our CA, no grant)", tls.clone(), Some(ca.as_path()), Some((ours, "stranger")), 104),
+        ("monitor", tls.clone(), Some(ca.as_path()), Some((ours, "monitor")), 105),
+        ("ground", tls.clone(), Some(ca.as_path()), Some((ours, "ground")), 42),
+    ]
+    .into_iter()
+    .map(|(name, ep, trust, cert, seq)| {
+        let session = peer(&ep, trust, cert);
+        let frames = Arc::new(AtomicUsize::new(0));
+        let n = frames.clone();
+        let sub = session
+            .declare_subscriber(format!("vnav/{v}/camera/down/frame"))
+            .callback(move |_| {
+                n.fetch_add(1, Ordering::Relaxed);
+            })
+            .wait()
+            .unwrap();
+        Probe { name, session, frames, _sub: sub, seq }
+    })
+    .collect();
+    let count = |name: &str| probes.iter().find(|p| p.name == name).unwrap().frames.load(Ordering::Relaxed);
+
+    // Every peer sends a Start every 200 ms until the ground's has arrived and both certified
+    // readers have frames, then 2 s more: time enough for any open door to show.
+    let key = format!("vnav/{v}/mission/command");
+    let mut arrived: Vec<u64> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut done_at: Option<Instant> = None;
+    while done_at.is_none_or(|t| t.elapsed() < Duration::from_secs(2)) {
+        assert!(Instant::now() < deadline, "no mission or frames through the secured link; arrived {arrived:?}, ground frames {}, monitor frames {}; bridge: {:?}", count("ground"), count("monitor"), bridge.stderr());
+        for p in &probes {
+            let m = MissionCommand { stamp: Stamp { seq: p.seq, stamp_ns: 1 }, mission_id: p.seq, action: MissionAction::Start };
+            p.session.put(&key, vnav_schemas::encode(&m, 0)).wait().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        while let Some(m) = missions.recv().unwrap() {
+            arrived.push(m.stamp.seq);
+        }
+        if done_at.is_none() && arrived.contains(&42) && count("ground") >= 3 && count("monitor") >= 3 {
+            done_at = Some(Instant::now());
+        }
+    }
+    for p in &probes {
+        eprintln!("{:30} frames read {:4}, its missions arrived {}", p.name, p.frames.load(Ordering::Relaxed), arrived.iter().filter(|s| **s == p.seq).count());
+    }
+    assert!(arrived.iter().all(|s| *s == 42), "a mission from a peer other than the ground reached the vehicle: {arrived:?}");
+    for p in &probes[..4] {
+        assert_eq!(p.frames.load(Ordering::Relaxed), 0, "{} read frames", p.name);
+    }
+    assert!(bridge.is_running(), "the bridge died");
+    bridge.terminate();
+}
+
+#[test]
+fn a_missing_certificate_stops_the_bridge_with_one_clear_line() {
+    let v = unique_vehicle("secbad");
+    let d = dir("missing");
+    make_certs(&d, &["drone"]);
+    std::fs::remove_file(d.join("drone.key")).unwrap();
+    let cfg = d.join("drone.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[link]\nlisten = [\"tls/127.0.0.1:0\"]\n[link.tls]\nroot_ca_certificate = \"{0}/ca.pem\"\ncertificate = \"{0}/drone.pem\"\nprivate_key = \"{0}/drone.key\"\n",
+            d.display()
+        ),
+    )
+    .unwrap();
+    let mut c = cmd("vnav-bridge", &v);
+    c.args(["--config"]).arg(&cfg);
+    let mut bridge = Proc::spawn(c, "bridge-nokey");
+    let status = bridge.wait_exit(Duration::from_secs(20)).expect("the bridge kept running without its key");
+    assert!(!status.success());
+    let want = format!("link.tls.private_key: cannot read {}/drone.key", d.display());
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(bridge.stderr().iter().any(|l| l.contains(&want)), "no line naming the missing key: {:?}", bridge.stderr());
+}
