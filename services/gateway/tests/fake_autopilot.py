@@ -7,7 +7,9 @@ usage: fake_autopilot.py PORT px4|ardupilot [--refuse-arm] [--seconds S] [--sign
 
 Listens on udpin:127.0.0.1:PORT as system 1 component 1. Every check prints "ok: ..." or
 "FAIL: ..."; the last line is a JSON summary ("summary: {...}"). Exit code 0 when every check
-passed. With --sign, MAVLink 2 signing is on both ways (pymavlink then drops unsigned frames).
+passed. With --sign, MAVLink 2 signing is on both ways (pymavlink then drops unsigned frames), and
+with the garbage go an unsigned HEARTBEAT and one signed with a wrong key, both claiming an
+ArduPilot in LAND: the gateway must count and ignore them.
 
 Behaviour (what PX4 v1.14 / ArduCopter 4.5 do, simplified):
 * PX4: ARM accepted on the ground (TEMPORARILY_REJECTED with --refuse-arm); NAV_TAKEOFF needs
@@ -122,7 +124,25 @@ class Autopilot:
         frame = bytearray(self.m.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 0, 0, 0, 0).pack(self.m.mav))
         frame[-1] ^= 0x5A
         self.m.write(bytes(frame))
+        if self.signed:
+            self.send_unsigned_and_forged()
         self.garbage_sent = True
+
+    def send_unsigned_and_forged(self):
+        """Two heartbeats a signing gateway must not believe: unsigned, and signed with a key
+        that is not the link's (an intruder's). Both claim another autopilot in LAND, so
+        accepting either would show in the gateway's state."""
+        plain = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        forged = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        forged.signing.secret_key = bytes(32)
+        forged.signing.sign_outgoing = True
+        forged.signing.link_id = 1
+        # MAVLink signing time: 10 us units since 2015-01-01, fresh so only the key is wrong.
+        forged.signing.timestamp = int((time.time() - 1420070400) * 100000)
+        for mav in (plain, forged):
+            hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                   CUSTOM, APM_LAND, mavlink.MAV_STATE_ACTIVE, 3)
+            self.m.write(hb.pack(mav))
 
     def ack(self, cmd, result):
         self.m.mav.command_ack_send(cmd, result)

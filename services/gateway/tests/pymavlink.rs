@@ -34,6 +34,7 @@ struct Flight {
     script_ok: bool,
     script_out: String,
     malformed: u64,
+    decode: vnav_gateway::codec::DecodeStats,
     saw_offboard_state: bool,
     autopilot: Autopilot,
     max_phase: Vec<Phase>,
@@ -74,6 +75,7 @@ fn fly(kind: &str, refuse_arm: bool, sign: Option<[u8; 32]>) -> Flight {
         script_ok: false,
         script_out: String::new(),
         malformed: 0,
+        decode: Default::default(),
         saw_offboard_state: false,
         autopilot: Autopilot::Unknown,
         max_phase: Vec::new(),
@@ -131,6 +133,7 @@ fn fly(kind: &str, refuse_arm: bool, sign: Option<[u8; 32]>) -> Flight {
         }
         f.autopilot = s.autopilot;
         f.malformed = s.link.packets_malformed;
+        f.decode = link.decode_stats();
         flush(&mut link, &mut out);
         for r in out.reports {
             println!("gateway {:?}: {}", r.level, r.text);
@@ -203,5 +206,13 @@ fn a_signed_link_flies_with_every_frame_signed_both_ways() {
     assert!(f.script_ok, "the autopilot's checks failed:\n{}", f.script_out);
     assert!(f.script_out.contains("ok: every gateway heartbeat was signed"));
     assert!(has(&f, Level::Info, "PX4 accepted SET_MODE OFFBOARD"));
-    assert!(f.malformed >= 2, "malformed {}", f.malformed);
+    // The script's unsigned heartbeat and the one signed with a wrong key: counted as such,
+    // and ignored (both claim an ArduPilot in LAND; the flight went on with PX4 in OFFBOARD).
+    // The script's "corrupted" heartbeat is signed here, its last byte is in the signature:
+    // the second bad signature.
+    assert_eq!(f.decode.unsigned, 1, "{:?}", f.decode);
+    assert_eq!(f.decode.bad_signature, 2, "{:?}", f.decode);
+    assert_eq!(f.autopilot, Autopilot::Px4);
+    assert!(f.saw_offboard_state);
+    assert!(f.malformed >= 4, "malformed {} (garbage, corrupted signature, unsigned, wrong key)", f.malformed);
 }
