@@ -327,9 +327,14 @@ mod tests {
         for (name, text) in [
             ("secure-drone", include_str!("../../../deploy/link/secure-drone.toml")),
             ("secure-ground", include_str!("../../../deploy/link/secure-ground.toml")),
+            ("secure-monitor", include_str!("../../../deploy/link/secure-monitor.toml")),
         ] {
             let f: BridgeFile = toml::from_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
             f.link.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(f.link.tls.is_some(), "{name} has no [link.tls]");
+            if name == "secure-monitor" {
+                continue; // a client: no access control of its own, nothing imported
+            }
             let access = f.link.access.as_ref().expect("a secured example has access control");
             // What this host imports, the peer's grant must let it publish (see crate::access).
             let publisher = if name == "secure-drone" { "ground" } else { "drone" };

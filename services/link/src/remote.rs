@@ -18,7 +18,14 @@ pub struct RemoteTopic {
 impl RemoteTopic {
     /// Connects to `endpoints` and subscribes to `topic` (`**` for all).
     pub fn open(endpoints: &[String], vehicle: &str, topic: &str) -> Result<RemoteTopic> {
-        let session = zenoh::open(crate::config::client_config(endpoints)?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+        Self::open_with(&crate::config::client_config(endpoints)?, vehicle, topic)
+    }
+
+    /// The same through a secured link: `link` from a `[link]` file with `[link.tls]`
+    /// (e.g. deploy/link/secure-monitor.toml). Under the drone's access control a monitor
+    /// reads only the topics granted to it, so `**` gets nothing there: name the topic.
+    pub fn open_with(link: &zenoh::Config, vehicle: &str, topic: &str) -> Result<RemoteTopic> {
+        let session = zenoh::open(link.clone()).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
         let (tx, rx) = mpsc::sync_channel(1024);
         let sub = session
             .declare_subscriber(crate::key(vehicle, topic))

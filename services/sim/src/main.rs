@@ -9,7 +9,9 @@
 //!          [--calib-dir DIR] [--duration SIM_SECONDS] [--config deploy/config/sim.toml]
 //! ```
 //! The service config (`VNAV_CONFIG` / `--config`, all keys optional) has the same keys:
-//! `scenario`, `clock`, `mavlink`, `asset_dir`, `calib_dir`, `duration_s`. Precedence:
+//! `scenario`, `clock`, `mavlink`, `asset_dir`, `calib_dir`, `duration_s`, and
+//! `signing_key_path` (MAVLink 2 signing on, with the gateway's key file: 32 raw bytes or 64
+//! hex digits; frames not signed with it are counted and dropped). Precedence:
 //! command line, then config file, then the scenario, then the defaults. Relative paths are
 //! relative to the working directory (the launcher runs services in the repository root).
 //!
@@ -111,6 +113,7 @@ struct ServiceConfig {
     asset_dir: Option<PathBuf>,
     calib_dir: Option<PathBuf>,
     duration_s: Option<f64>,
+    signing_key_path: Option<PathBuf>,
 }
 
 struct Camera {
@@ -375,7 +378,16 @@ fn main() -> Result<()> {
     let seed = scenario.scenario.seed;
     let sim = Sim::new(vehicle, scenario.sim.clone(), seed).context("simulation config")?;
     let server = MavServer::new(MavServerConfig::for_sim(&sim), &sim);
-    let link = MavLink::open(&address, server.header())?;
+    let key = match &cfg.signing_key_path {
+        Some(p) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading the signing key {}", p.display()))?;
+            let key = vnav_sim::mav::link::parse_signing_key(&bytes)
+                .with_context(|| format!("signing key {}: expected 32 raw bytes or 64 hex digits", p.display()))?;
+            Some(key)
+        }
+        None => None,
+    };
+    let link = MavLink::open_signed(&address, server.header(), key)?;
     let scene = Arc::new(
         Scene::from_world(&scenario.world, &resolve(&assets)).with_context(|| format!("world of {} (assets in {})", scenario_path.display(), assets.display()))?,
     );

@@ -17,6 +17,11 @@
 //! * `tcpin` waits in [`MavLink::open`] for the client to connect; the runner does not reconnect
 //!   a closed TCP stream.
 //! * Both MAVLink 1 and 2 frames are accepted; everything is sent as MAVLink 2.
+//! * MAVLink 2 signing ([`MavLink::open_signed`], the service's `signing_key_path`): outgoing
+//!   frames are signed (link id 0); an incoming frame without a valid signature and a fresh
+//!   timestamp (unsigned, MAVLink 1, another key, a replay) is dropped, as PX4 with
+//!   MAV_SIGN_CFG set does with messages that are not exempt. On UDP it is counted as
+//!   malformed; the stream transports leave the check to the `mavlink` crate's connection.
 
 use super::MavMessage;
 use super::server::MavServer;
@@ -24,7 +29,7 @@ use crate::Sim;
 use mavlink::error::{MessageReadError, ParserError};
 use mavlink::{
     Connectable, ConnectionAddress, Dialect, DialectConnection, MAVLinkMessageRaw, MavConnection,
-    MavHeader, MavlinkReader, MavlinkVersion, Message,
+    MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData,
 };
 use std::convert::Infallible;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -131,6 +136,23 @@ impl Dialect for CountingDialect {
     }
 }
 
+/// Reads a MAVLink 2 signing key file as the gateway does (`signing_key_path`): the raw 32
+/// bytes, or 64 hex digits (whitespace ignored). None when it is neither.
+pub fn parse_signing_key(bytes: &[u8]) -> Option<[u8; 32]> {
+    if let Ok(k) = <[u8; 32]>::try_from(bytes) {
+        return Some(k);
+    }
+    let hex: Vec<u8> = bytes.iter().copied().filter(|b| !b.is_ascii_whitespace()).collect();
+    if hex.len() != 64 {
+        return None;
+    }
+    let mut k = [0u8; 32];
+    for (k, pair) in k.iter_mut().zip(hex.chunks(2)) {
+        *k = u8::from_str_radix(std::str::from_utf8(pair).ok()?, 16).ok()?;
+    }
+    Some(k)
+}
+
 /// What [`decode_bytes`] found.
 #[derive(Debug, Clone, Default)]
 pub struct Decoded {
@@ -143,6 +165,12 @@ pub struct Decoded {
 /// frame and were not already counted as a rejected frame (plain garbage, a truncated frame)
 /// count as one more malformed packet.
 pub fn decode_bytes(bytes: &[u8]) -> Decoded {
+    decode_bytes_signed(bytes, None)
+}
+
+/// [`decode_bytes`] on a signed link: frames that fail `signing`'s check are rejected (counted
+/// as malformed).
+pub fn decode_bytes_signed(bytes: &[u8], signing: Option<&SigningData>) -> Decoded {
     let counters = Arc::new(DecodeCounters::default());
     let _ = counters.reader.set(None);
     let dialect = CountingDialect {
@@ -156,6 +184,16 @@ pub fn decode_bytes(bytes: &[u8]) -> Decoded {
             MAVLinkMessageRaw::V1(r) => r.raw_bytes().len(),
             MAVLinkMessageRaw::V2(r) => r.raw_bytes().len(),
         };
+        if let Some(sd) = signing {
+            let verified = match &raw {
+                MAVLinkMessageRaw::V2(r) => sd.verify_signature(r),
+                MAVLinkMessageRaw::V1(_) => false,
+            };
+            if !verified {
+                // Checked by the dialect but never decoded: counted as rejected there.
+                continue;
+            }
+        }
         // An undecodable payload is counted by the dialect.
         if let Ok(m) = dialect.decode(raw.version(), raw.message_id(), raw.payload()) {
             let header = MavHeader {
@@ -192,6 +230,7 @@ enum Tx {
         socket: UdpSocket,
         peer: Arc<Mutex<Option<SocketAddr>>>,
         sequence: u8,
+        signing: Option<Arc<SigningData>>,
     },
     Conn(Arc<DialectConnection<CountingDialect>>),
 }
@@ -249,6 +288,7 @@ fn udp_reader(
     socket: UdpSocket,
     reply_to_sender: bool,
     peer: Arc<Mutex<Option<SocketAddr>>>,
+    signing: Option<Arc<SigningData>>,
     sh: Shared,
     tx: Sender<(MavHeader, MavMessage)>,
 ) {
@@ -259,7 +299,7 @@ fn udp_reader(
                 if reply_to_sender && let Ok(mut p) = peer.lock() {
                     *p = Some(from);
                 }
-                let d = decode_bytes(&buf[..n]);
+                let d = decode_bytes_signed(&buf[..n], signing.as_deref());
                 sh.counters.extra.fetch_add(d.malformed, Ordering::Relaxed);
                 for m in d.messages {
                     sh.received.fetch_add(1, Ordering::Relaxed);
@@ -305,6 +345,12 @@ fn conn_reader(
 impl MavLink {
     /// Open `addr` and start reading. Outgoing messages carry `header`'s system and component.
     pub fn open(addr: &str, header: MavHeader) -> Result<Self, LinkError> {
+        Self::open_signed(addr, header, None)
+    }
+
+    /// [`MavLink::open`] with MAVLink 2 signing when `key` is given (see the module docs).
+    pub fn open_signed(addr: &str, header: MavHeader, key: Option<[u8; 32]>) -> Result<Self, LinkError> {
+        let signing_config = key.map(|k| SigningConfig::new(k, 0, true, false));
         let err = |source| LinkError::Open {
             addr: addr.to_string(),
             source,
@@ -338,16 +384,19 @@ impl MavLink {
                 .set_read_timeout(Some(Duration::from_millis(100)))
                 .map_err(err)?;
             let peer = Arc::new(Mutex::new((!udpin).then_some(target)));
-            let (rsock, rpeer, rsh) = (
+            let signing = signing_config.map(|c| Arc::new(SigningData::from_config(c)));
+            let (rsock, rpeer, rsign, rsh) = (
                 socket.try_clone().map_err(err)?,
                 peer.clone(),
+                signing.clone(),
                 sh.clone_all(),
             );
-            spawn(Box::new(move || udp_reader(rsock, udpin, rpeer, rsh, tx))).map_err(err)?;
+            spawn(Box::new(move || udp_reader(rsock, udpin, rpeer, rsign, rsh, tx))).map_err(err)?;
             Tx::Udp {
                 socket,
                 peer,
                 sequence: 0,
+                signing,
             }
         } else {
             let parsed = ConnectionAddress::parse_address(addr).map_err(err)?;
@@ -362,6 +411,7 @@ impl MavLink {
             };
             let mut conn = parsed.connect_with_dialect(dialect).map_err(err)?;
             conn.set_allow_recv_any_version(true);
+            conn.setup_signing(signing_config);
             let conn = Arc::new(conn);
             let (rconn, rsh) = (conn.clone(), sh.clone_all());
             spawn(Box::new(move || conn_reader(rconn, rsh, tx))).map_err(err)?;
@@ -393,6 +443,7 @@ impl MavLink {
                 socket,
                 peer,
                 sequence,
+                signing,
             } => {
                 let Some(to) = peer.lock().ok().and_then(|p| *p) else {
                     return;
@@ -403,7 +454,7 @@ impl MavLink {
                 };
                 *sequence = sequence.wrapping_add(1);
                 let mut buf = Vec::with_capacity(280);
-                match mavlink::write_v2_msg(&mut buf, header, msg) {
+                match mavlink::write_v2_msg_signed(&mut buf, header, msg, signing.as_deref()) {
                     Ok(_) => match socket.send_to(&buf, to) {
                         Ok(_) => self.sent += 1,
                         Err(_) => self.send_errors += 1,

@@ -2,7 +2,7 @@
 #![allow(deprecated)] // tests send the deprecated messages real tools still send
 
 use super::battery::{Battery, BatteryConfig, cell_ocv};
-use super::link::decode_bytes;
+use super::link::{decode_bytes, decode_bytes_signed, parse_signing_key};
 use super::px4::Px4Mode;
 use super::server::{FORCE_MAGIC, MavServer, MavServerConfig};
 use super::setpoint::{SetpointError, attitude_target, position_target};
@@ -860,4 +860,85 @@ fn malformed_bytes_are_counted_and_skipped() {
     let mut v1 = Vec::new();
     mavlink::write_v1_msg(&mut v1, gcs(), &hb).unwrap();
     assert_eq!(decode_bytes(&v1).messages.len(), 1);
+}
+
+#[test]
+fn a_signed_link_takes_only_frames_signed_with_its_key() {
+    use mavlink::{SigningConfig, SigningData};
+    let key = [7u8; 32];
+    let ours = SigningData::from_config(SigningConfig::new(key, 0, true, false));
+    let theirs = SigningData::from_config(SigningConfig::new([8u8; 32], 0, true, false));
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+    let signed = |sd: &SigningData, seq: u8| {
+        let mut v = Vec::new();
+        mavlink::write_v2_msg_signed(&mut v, MavHeader { sequence: seq, ..gcs() }, &hb, Some(sd)).unwrap();
+        v
+    };
+    // The gateway's side of the link: its own SigningData with the same key.
+    let sender = SigningData::from_config(SigningConfig::new(key, 0, true, false));
+    let good = signed(&sender, 1);
+    let d = decode_bytes_signed(&good, Some(&ours));
+    assert_eq!((d.messages.len(), d.malformed), (1, 0));
+    // Unsigned, MAVLink 1, another key, and a replay of the good frame: all rejected.
+    let mut v1 = Vec::new();
+    mavlink::write_v1_msg(&mut v1, gcs(), &hb).unwrap();
+    for (what, bytes) in [("unsigned", frame(&hb, 2)), ("MAVLink 1", v1), ("another key", signed(&theirs, 3)), ("replay", good)] {
+        let d = decode_bytes_signed(&bytes, Some(&ours));
+        assert_eq!((d.messages.len(), d.malformed), (0, 1), "{what}");
+    }
+    // The next frame of the real sender still passes.
+    assert_eq!(decode_bytes_signed(&signed(&sender, 4), Some(&ours)).messages.len(), 1);
+    // Without signing the same unsigned frame is fine.
+    assert_eq!(decode_bytes(&frame(&hb, 5)).messages.len(), 1);
+}
+
+#[test]
+fn signing_keys_are_raw_or_hex() {
+    assert_eq!(parse_signing_key(&[3u8; 32]), Some([3u8; 32]));
+    assert_eq!(parse_signing_key(format!("{}\n", "0a".repeat(32)).as_bytes()), Some([10u8; 32]));
+    assert_eq!(parse_signing_key(b"short"), None);
+    assert_eq!(parse_signing_key("zz".repeat(32).as_bytes()), None);
+}
+
+#[test]
+fn a_signed_udp_link_drops_unsigned_and_forged_frames_and_signs_its_replies() {
+    use super::link::MavLink;
+    use mavlink::{SigningConfig, SigningData};
+    use std::net::UdpSocket;
+    use std::time::{Duration, Instant};
+    let key = [9u8; 32];
+    let port = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let me = MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    let mut link = MavLink::open_signed(&format!("udpin:127.0.0.1:{port}"), me, Some(key)).unwrap();
+    let ground = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ground.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
+    let signed = |sd: &SigningData, seq: u8| {
+        let mut v = Vec::new();
+        mavlink::write_v2_msg_signed(&mut v, MavHeader { sequence: seq, ..gcs() }, &hb, Some(sd)).unwrap();
+        v
+    };
+    let ours = SigningData::from_config(SigningConfig::new(key, 1, true, false));
+    let intruder = SigningData::from_config(SigningConfig::new([1u8; 32], 1, true, false));
+    for bytes in [frame(&hb, 10), signed(&intruder, 11), signed(&ours, 12)] {
+        ground.send_to(&bytes, ("127.0.0.1", port)).unwrap();
+    }
+    let mut got = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < deadline && (got.is_empty() || link.stats().malformed < 2) {
+        while let Some((h, _)) = link.try_recv() {
+            got.push(h.sequence);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(got, [12], "only the frame signed with the link's key is taken");
+    assert_eq!(link.stats().malformed, 2, "the unsigned and the forged frame are counted");
+    // Replies go to the ground, signed with the key.
+    link.send(&hb);
+    let mut buf = [0u8; 512];
+    let (n, _) = ground.recv_from(&mut buf).unwrap();
+    let verifier = SigningData::from_config(SigningConfig::new(key, 0, false, false));
+    assert_eq!(decode_bytes_signed(&buf[..n], Some(&verifier)).messages.len(), 1);
+    let other = SigningData::from_config(SigningConfig::new([1u8; 32], 0, false, false));
+    assert_eq!(decode_bytes_signed(&buf[..n], Some(&other)).messages.len(), 0);
 }
