@@ -177,3 +177,71 @@ fn a_missing_certificate_stops_the_bridge_with_one_clear_line() {
     std::thread::sleep(Duration::from_millis(200));
     assert!(bridge.stderr().iter().any(|l| l.contains(&want)), "no line naming the missing key: {:?}", bridge.stderr());
 }
+
+/// The gateway and the simulator's autopilot as processes, over UDP, both given a signing key
+/// file (gateway.toml / the sim's config `signing_key_path`). Returns the vehicle/state
+/// messages the gateway published within `window`.
+fn gateway_against_signed_sim(sim_key: &Path, gateway_key: &Path, window: Duration) -> (Vec<vnav_schemas::VehicleState>, Proc) {
+    let v = unique_vehicle("sign");
+    let d = dir(&v);
+    let port = vnav_tests::pymavlink::free_udp_port();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    std::fs::write(d.join("sim.toml"), format!("signing_key_path = \"{}\"\n", sim_key.display())).unwrap();
+    let mut c = cmd("vnav-sim", &v);
+    c.current_dir(&root)
+        .args(["--scenario", "deploy/scenarios/hop.toml", "--clock", "realtime", "--assets", "services/sim/assets"])
+        .arg("--calib-dir")
+        .arg(d.join("calib"))
+        .arg("--mavlink")
+        .arg(format!("udpin:127.0.0.1:{port}"))
+        .arg("--config")
+        .arg(d.join("sim.toml"));
+    let sim = Proc::spawn(c, "sim-signed");
+    std::fs::write(
+        d.join("gateway.toml"),
+        format!("address = \"udpout:127.0.0.1:{port}\"\nsigning_key_path = \"{}\"\n", gateway_key.display()),
+    )
+    .unwrap();
+    let bus = vnav_bus::Bus::new(&format!("test-sign-{}", std::process::id()), &v).unwrap();
+    let states = vnav_bus::Subscriber::new(&bus, &topics::VEHICLE_STATE, Default::default()).unwrap();
+    let mut c = cmd("vnav-gateway", &v);
+    c.arg("--config").arg(d.join("gateway.toml"));
+    let mut gateway = Proc::spawn(c, "gateway-signed");
+    let mut seen = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < window {
+        while let Some(s) = states.recv().unwrap() {
+            seen.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    gateway.terminate();
+    drop(sim);
+    (seen, gateway)
+}
+
+#[test]
+fn mavlink_signing_between_gateway_and_simulator() {
+    let d = dir("keys");
+    let (key, wrong) = (d.join("mavlink.key"), d.join("wrong.key"));
+    std::fs::write(&key, format!("{}\n", "5a".repeat(32))).unwrap();
+    std::fs::write(&wrong, [0xA5u8; 32]).unwrap();
+
+    // The same key on both sides: the autopilot is found, heartbeats flow, nothing is rejected.
+    let (seen, mut gw) = gateway_against_signed_sim(&key, &key, Duration::from_secs(8));
+    let connected: Vec<_> = seen.iter().filter(|s| s.link.connected).collect();
+    assert!(!connected.is_empty(), "the gateway never saw the signed autopilot; gateway: {:?}", gw.stderr());
+    let last = connected.last().unwrap();
+    assert_eq!(last.autopilot, vnav_schemas::Autopilot::Px4);
+    assert!(last.link.packets_received > 10, "{:?}", last.link);
+    assert_eq!(last.link.packets_malformed, 0, "signed frames were rejected: {:?}", last.link);
+    assert!(gw.stderr().iter().any(|l| l.contains("signing on")), "the gateway did not say signing is on");
+
+    // Another key on the gateway: every autopilot frame is rejected and counted, never believed.
+    let (seen, mut gw) = gateway_against_signed_sim(&key, &wrong, Duration::from_secs(5));
+    assert!(!seen.is_empty(), "no vehicle/state from the gateway: {:?}", gw.stderr());
+    assert!(seen.iter().all(|s| !s.link.connected), "the gateway believed an autopilot signing with another key");
+    let last = seen.last().unwrap();
+    assert!(last.link.packets_malformed > 10, "the wrongly signed frames were not counted: {:?}", last.link);
+    assert_eq!(last.link.packets_received, 0, "{:?}", last.link);
+}
