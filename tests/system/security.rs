@@ -245,3 +245,66 @@ fn mavlink_signing_between_gateway_and_simulator() {
     assert!(last.link.packets_malformed > 10, "the wrongly signed frames were not counted: {:?}", last.link);
     assert_eq!(last.link.packets_received, 0, "{:?}", last.link);
 }
+
+#[test]
+fn two_secured_bridges_carry_state_under_both_access_controls() {
+    // The shape of deploy/link/secure-drone.toml and secure-ground.toml: each host grants the
+    // other only its side of the contract; the ground checks the drone's name (127.0.0.1 SAN).
+    let v = unique_vehicle("sec2");
+    let certs = dir("certs2");
+    make_certs(&certs, &["drone", "ground"]);
+    let port = 28000 + (std::process::id() % 1000) as u16;
+    let tls = |role: &str| {
+        let c = |f: &str| certs.join(f).display().to_string();
+        format!("[link.tls]\nroot_ca_certificate = \"{}\"\ncertificate = \"{}\"\nprivate_key = \"{}\"\n", c("ca.pem"), c(&format!("{role}.pem")), c(&format!("{role}.key")))
+    };
+    let d = dir("cfg2");
+    std::fs::write(
+        d.join("drone.toml"),
+        format!(
+            "[link]\nlisten = [\"tls/127.0.0.1:{port}\"]\nimport = [\"mission/command\"]\n{}\
+             [link.access.ground]\npublish = [\"mission/*\"]\nread = [\"vo/pose\"]\n[[link.export]]\ntopic = \"vo/pose\"\n",
+            tls("drone")
+        ),
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("ground.toml"),
+        format!(
+            "[link]\nconnect = [\"tls/127.0.0.1:{port}\"]\nimport = [\"vo/pose\"]\n{}\
+             [link.access.drone]\npublish = [\"vo/pose\"]\nread = [\"mission/*\"]\n[[link.export]]\ntopic = \"mission/command\"\n",
+            tls("ground")
+        ),
+    )
+    .unwrap();
+    // Each side is its own host: its own iceoryx2 domain (VNAV_HOST).
+    let host = |bin: &str, h: &str| {
+        let mut c = cmd(bin, &v);
+        c.env("VNAV_HOST", h);
+        c
+    };
+    let mut c = host("vnav-bridge", "drone");
+    c.arg("--config").arg(d.join("drone.toml"));
+    let mut drone = Proc::spawn(c, "bridge-drone2");
+    let mut c = host("vnav-bridge", "ground");
+    c.arg("--config").arg(d.join("ground.toml"));
+    let mut ground = Proc::spawn(c, "bridge-ground2");
+    let mut c = host("vnav-testpeer", "ground");
+    c.args(["sub-pose", "0"]);
+    let sub = Proc::spawn(c, "ground-sub2");
+    sub.expect_ready();
+    let mut c = host("vnav-testpeer", "drone");
+    c.args(["pub-pose", "0", "30"]);
+    let _publ = Proc::spawn(c, "drone-pub2");
+    let first = sub.wait_for(Duration::from_secs(20), |l| l.starts_with("pose "));
+    assert!(first.is_some(), "no pose crossed the secured link; drone: {:?} ground: {:?}", drone.stderr(), ground.stderr());
+    let mut n = 0;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(2) {
+        if sub.line(Duration::from_millis(200)).is_some() {
+            n += 1;
+        }
+    }
+    assert!(n >= 40, "only {n} poses in 2 s at 30 Hz over the secured link");
+    assert!(drone.is_running() && ground.is_running());
+}
