@@ -43,8 +43,7 @@ for spec in "${roles[@]}"; do
     echo "make-certs: role name '$role' must be letters, digits, - or _" >&2
     exit 1
   fi
-  ext=$(mktemp)
-  trap 'rm -f "$ext"' EXIT
+  ext="$out/$role.ext"
   # Both serverAuth and clientAuth: a peer both listens and connects.
   cat >"$ext" <<EXT
 basicConstraints=critical,CA:FALSE
