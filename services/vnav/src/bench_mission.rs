@@ -65,13 +65,19 @@ fn fly_options(lockstep: bool, out: PathBuf, i: usize) -> Result<fly::Options> {
     })
 }
 
-/// An unmapped frontal obstacle for an encounter: a person, a box or a pillar (textured).
+/// An unmapped frontal obstacle for an encounter: a person, a box or a pillar, textured as
+/// `vnav bench obstacle` textures them (tiled brick, gravel or grass at 2-4 mm a texel, or a
+/// photograph fitted to a box's faces).
 fn frontal_obstacle(rng: &mut ChaCha8Rng, position: [f64; 3], heading: f64) -> ObstacleSpec {
-    let (shape, texture) = match rng.random_range(0..4) {
+    let tiled = |rng: &mut ChaCha8Rng| (["brick.png", "gravel.png", "grass.png"][rng.random_range(0..3)], Some(rng.random_range(0.002..0.004)));
+    let (shape, (texture, m_per_px)) = match rng.random_range(0..4) {
         // People are what the seed flew at most: half the encounters.
-        0 | 1 => (ShapeSpec::Panel { width: 0.6, height: 1.8 }, PHOTOS[rng.random_range(0..PHOTOS.len())]),
-        2 => (ShapeSpec::Box { length: 0.6, width: rng.random_range(0.6..1.0), height: rng.random_range(1.2..2.0) }, "brick.png"),
-        _ => (ShapeSpec::Pillar { radius: rng.random_range(0.2..0.35), height: 2.5 }, "rocket.jpg"),
+        0 | 1 => (ShapeSpec::Panel { width: 0.6, height: 1.8 }, (PHOTOS[rng.random_range(0..PHOTOS.len())], None)),
+        2 => {
+            let shape = ShapeSpec::Box { length: 0.6, width: rng.random_range(0.6..1.0), height: rng.random_range(1.8..2.2) };
+            (shape, if rng.random_bool(0.5) { tiled(rng) } else { (["coffee.png", "chelsea.png"][rng.random_range(0..2)], None) })
+        }
+        _ => (ShapeSpec::Pillar { radius: rng.random_range(0.2..0.35), height: 2.5 }, tiled(rng)),
     };
     ObstacleSpec {
         shape,
@@ -80,7 +86,7 @@ fn frontal_obstacle(rng: &mut ChaCha8Rng, position: [f64; 3], heading: f64) -> O
         yaw_deg: heading.to_degrees(),
         texture: Some(texture.to_string()),
         colour: None,
-        m_per_px: None,
+        m_per_px,
         tint: None,
         velocity: None,
     }

@@ -144,19 +144,26 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
     if !spec.set.is_empty() {
         cmd.env(vnav_bus::config::OVERRIDES_ENV, inline_table(&spec.set));
     }
-    if let Some(n) = spec.nice.map(|n| n.clamp(-20, 19)) {
-        if n < 0 && unsafe { libc::geteuid() } != 0 {
+    let nice = match spec.nice.map(|n| n.clamp(-20, 19)) {
+        Some(n) if n < 0 && unsafe { libc::geteuid() } != 0 => {
             eprintln!("launch: {}: nice {n} needs root; it runs at the default priority", spec.name);
-        } else {
-            use std::os::unix::process::CommandExt;
-            // In the child before exec: Linux priorities are per thread, and every thread the
-            // service starts inherits this one's.
-            unsafe {
-                cmd.pre_exec(move || {
+            None
+        }
+        n => n,
+    };
+    {
+        use std::os::unix::process::CommandExt;
+        // In the child before exec. The service dies with the launcher (a launcher killed
+        // with -9 leaves no orphans flying a vehicle); and its priority, set here because
+        // Linux priorities are per thread and every thread the service starts inherits this one's.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                if let Some(n) = nice {
                     libc::setpriority(libc::PRIO_PROCESS, 0, n);
-                    Ok(())
-                });
-            }
+                }
+                Ok(())
+            });
         }
     }
     let mut child = cmd.spawn().with_context(|| format!("starting {} ({})", spec.name, spec.command))?;
