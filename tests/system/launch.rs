@@ -64,3 +64,54 @@ fn launcher_restarts_a_killed_service_and_logs_it() {
     assert!(!log.contains("restarted oneshot"), "{log}");
     launch.terminate();
 }
+
+/// The `nice` field of a service (4th-from-19th field of /proc/PID/stat), or None if gone.
+fn nice_of(pid: i32) -> Option<i64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the parenthesised command name: state is field 3, nice field 19.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    rest.split_whitespace().nth(16)?.parse().ok()
+}
+
+#[test]
+fn services_run_at_their_priority_and_die_with_a_killed_launcher() {
+    let v = unique_vehicle("ln");
+    let dir = std::env::temp_dir().join(format!("vnav-launch-nice-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("deploy")).unwrap();
+    let deploy = dir.join("deploy/test.toml");
+    std::fs::write(
+        &deploy,
+        format!(
+            r#"
+            [deploy]
+            name = "nice-test"
+            vehicle = "{v}"
+            [[service]]
+            name = "poser"
+            command = "{}"
+            args = ["pub-pose", "0", "50"]
+            nice = 7
+            "#,
+            bin("vnav-testpeer").display()
+        ),
+    )
+    .unwrap();
+    let mut c = cmd("vnav", &v);
+    c.arg("launch").arg(&deploy).args(["--for", "30"]);
+    let mut launch = Proc::spawn(c, "launch");
+    let pid = (0..200)
+        .find_map(|_| {
+            std::thread::sleep(Duration::from_millis(50));
+            launch.stderr().iter().find_map(|l| l.strip_prefix("launch: started poser (pid ").and_then(|r| r.trim_end_matches(')').parse::<i32>().ok()))
+        })
+        .expect("launcher did not log the service's pid");
+    assert_eq!(nice_of(pid), Some(7), "the service does not run at nice 7");
+    // kill -9 of the launcher: no orphan goes on running.
+    launch.kill9();
+    let gone = (0..100).any(|_| {
+        std::thread::sleep(Duration::from_millis(50));
+        // A zombie (state Z) until reaped by init counts as gone.
+        std::fs::read_to_string(format!("/proc/{pid}/stat")).map_or(true, |s| s[s.rfind(')').unwrap() + 2..].starts_with('Z'))
+    });
+    assert!(gone, "the service outlived its launcher");
+}

@@ -180,6 +180,10 @@ pub fn run(o: &Options) -> Result<Value> {
         m.goal = Some(goal);
         todo.push((i, m, unmapped));
     }
+    // SIGINT/SIGTERM stop the whole run (each flight also stops on them).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     let queue = std::sync::Mutex::new(todo.into_iter());
     let flown = std::sync::Mutex::new(Vec::<Flown>::new());
     let write_json = |flown: &[Flown]| -> Result<Value> {
@@ -192,7 +196,7 @@ pub fn run(o: &Options) -> Result<Value> {
     std::thread::scope(|scope| {
         for _ in 0..o.jobs.max(1) {
             scope.spawn(|| {
-                loop {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                     let Some((i, m, unmapped)) = queue.lock().unwrap().next() else { break };
                     let r = fly_options(true, work.join(format!("mission-{i}")), i + 1).and_then(|opts| fly::fly_mission(&m, &root, &opts));
                     let (summary, error) = match r {
