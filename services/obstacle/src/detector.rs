@@ -19,7 +19,7 @@ use crate::expansion::{
 };
 use crate::features::{FeatureExtractor, FeatureParams, FrameFeatures, MatchParams, Matcher};
 use crate::roi::{CameraIntrinsics, Roi, diagonal_fov_roi};
-use crate::surface::{SurfaceParams, approaching_surface};
+use crate::surface::{Surface, SurfaceParams, approaching_surfaces};
 
 /// Which decision rule is applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -77,6 +77,32 @@ pub struct ObstacleConfig {
     pub size_trim: f64,
     /// Most frames kept in the ring.
     pub max_ring_frames: usize,
+    /// `Rule::SpeedAdaptive`: a second reference frame this many times older
+    /// than the wanted interval (0 = none), compared when the first did not
+    /// fire but saw the surface expanding (see `second_reference_gate`). Its
+    /// thresholds are re-derived for its age, so it tests the same distance;
+    /// it gives a second, independent chance when the first reference frame
+    /// was poor (blur, a lighting step, a surface fit that split the obstacle).
+    pub second_reference_factor: f64,
+    /// Compare the second reference only when the first one's expansion
+    /// excess `scale − 1` reached this fraction of the excess its threshold
+    /// needs (keeps the cost off the frames with nothing approaching).
+    pub second_reference_gate: f64,
+    /// `Rule::SpeedAdaptive`: only a surface on a collision course counts.
+    /// The seed decides from the area ratio "and the position of the UAV"
+    /// (Sec. 4.1): an obstacle in the path expands about the point the
+    /// vehicle will hit, so its focus of expansion lies on it. The FOE must
+    /// lie inside the bounding box of the surface's hull grown by the
+    /// vehicle's half-size (`path_half_size_m`, width and height) seen at the
+    /// detection distance, plus `foe_tolerance_px` for the FOE's noise (a
+    /// camera rotation during the interval shifts it by shift/(s − 1)).
+    /// A tree crown the vehicle passes under, an object passing beside, a
+    /// near object sliding across the view in sideways flight: no collision.
+    pub path_gate: bool,
+    /// The vehicle's half width and half height (m): the controller's
+    /// `uav_width_m` / `uav_height_m` halved (AR.Drone 2.0, 0.52 × 0.13 m).
+    pub path_half_size_m: [f64; 2],
+    pub foe_tolerance_px: f64,
 }
 
 impl Default for ObstacleConfig {
@@ -100,6 +126,11 @@ impl Default for ObstacleConfig {
             min_matches: 8,
             size_trim: 0.2,
             max_ring_frames: 64,
+            second_reference_factor: 1.5,
+            second_reference_gate: 0.5,
+            path_gate: true,
+            path_half_size_m: [0.26, 0.065],
+            foe_tolerance_px: 15.0,
         }
     }
 }
@@ -126,6 +157,12 @@ impl ObstacleConfig {
             && (0.0..1.0).contains(&self.interval_tolerance)
             && (0.0..0.5).contains(&self.size_trim)
             && self.max_ring_frames >= 2
+            && self.second_reference_factor.is_finite()
+            && (self.second_reference_factor == 0.0 || self.second_reference_factor > 1.0)
+            && self.second_reference_gate.is_finite()
+            && self.path_half_size_m.iter().all(|h| h.is_finite() && *h >= 0.0)
+            && self.foe_tolerance_px.is_finite()
+            && self.foe_tolerance_px >= 0.0
             && self.thresholds.c > 1.0
             && self.thresholds.very_close_c > 1.0;
         if ok {
@@ -171,6 +208,9 @@ pub struct Detection {
     pub scale: f64,
     /// Where the obstacle's image expands from (adaptive rule).
     pub focus_of_expansion: Option<Point2>,
+    /// The focus of expansion lies on the surface (within the vehicle's
+    /// half-size): a collision course (`path_gate`; always true otherwise).
+    pub in_path: bool,
     /// `interval / (scale − 1)`: needs no speed.
     pub time_to_contact_s: Option<f64>,
     /// `speed · time_to_contact` with the speed used for the interval.
@@ -305,15 +345,11 @@ impl ObstacleDetector {
             self.ring.clear();
         }
         let wanted = self.wanted_interval_s(speed_mps);
-        let min_age = wanted * (1.0 - self.config.interval_tolerance);
-        let reference = self
-            .ring
-            .iter()
-            .map(|s| (s, (stamp_ns - s.stamp_ns) as f64 * 1e-9))
-            .filter(|&(_, age)| age >= min_age)
-            .min_by(|a, b| (a.1 - wanted).abs().total_cmp(&(b.1 - wanted).abs()));
-        let result = match reference {
-            Some((stored, age)) => Some(self.evaluate(&stored.features, stored.stamp_ns, &current, stamp_ns, age, speed_mps)?),
+        let result = match self.nearest_reference(stamp_ns, wanted) {
+            Some((stored, age)) => {
+                let first = self.evaluate(&stored.features, stored.stamp_ns, &current, stamp_ns, age, speed_mps)?;
+                Some(self.second_chance(first, &current, stamp_ns, wanted, speed_mps)?)
+            }
             None => None,
         };
         self.ring.push_back(Stored { stamp_ns, features: current });
@@ -325,6 +361,42 @@ impl ObstacleDetector {
             d.processing_ms = t0.elapsed().as_secs_f64() * 1e3;
             d
         }))
+    }
+
+    /// The ring entry whose age is nearest `wanted` (at least
+    /// `(1 − interval_tolerance)·wanted` old) and its age (s).
+    fn nearest_reference(&self, stamp_ns: u64, wanted: f64) -> Option<(&Stored, f64)> {
+        let min_age = wanted * (1.0 - self.config.interval_tolerance);
+        self.ring
+            .iter()
+            .map(|s| (s, (stamp_ns - s.stamp_ns) as f64 * 1e-9))
+            .filter(|&(_, age)| age >= min_age)
+            .min_by(|a, b| (a.1 - wanted).abs().total_cmp(&(b.1 - wanted).abs()))
+    }
+
+    /// `Rule::SpeedAdaptive`: when the first reference did not fire but its
+    /// surface expanded by at least `second_reference_gate` of the needed
+    /// excess (or the reference frame could not be seen), compare an older reference too (`second_reference_factor` ×
+    /// the wanted interval, thresholds for its own age) and report it if it
+    /// fires.
+    fn second_chance(&self, first: Detection, current: &FrameFeatures, stamp_ns: u64, wanted: f64, speed_mps: Option<f64>) -> Result<Detection, ObstacleError> {
+        let c = &self.config;
+        if c.rule != Rule::SpeedAdaptive || c.second_reference_factor == 0.0 || first.detected || current.keypoints.len() < c.min_keypoints {
+            return Ok(first);
+        }
+        // A reference frame that could not be seen (a blurred or badly
+        // exposed frame) is always worth a second one.
+        let needed = first.thresholds.c.sqrt() - 1.0;
+        if !first.cannot_see && first.scale - 1.0 < c.second_reference_gate * needed {
+            return Ok(first);
+        }
+        let Some((stored, age)) = self.nearest_reference(stamp_ns, wanted * c.second_reference_factor) else { return Ok(first) };
+        // Only a genuinely different, older frame is a second chance.
+        if stored.stamp_ns >= first.reference_stamp_ns {
+            return Ok(first);
+        }
+        let second = self.evaluate(&stored.features, stored.stamp_ns, current, stamp_ns, age, speed_mps)?;
+        Ok(if second.detected { second } else { first })
     }
 
     /// Compares two frames' features (`age_s` apart).
@@ -357,6 +429,7 @@ impl ObstacleDetector {
             hull_points: 0,
             scale: 1.0,
             focus_of_expansion: None,
+            in_path: true,
             time_to_contact_s: None,
             distance_m: None,
             speed_mps: v,
@@ -384,10 +457,16 @@ impl ObstacleDetector {
             Rule::SpeedAdaptive => {
                 // Fit on all matches (so the background is found and removed
                 // as its own surface), then Eq. 4.2 on the approaching one.
-                let kept = match approaching_surface(&matches, &self.config.surface) {
-                    Some(s) => {
+                // The fastest-expanding surface on a collision course (or
+                // the fastest one, reported but not an obstacle).
+                let surfaces = approaching_surfaces(&matches, &self.config.surface);
+                let on_course = |s: &Surface| !self.config.path_gate || self.on_collision_course(s, &matches);
+                let chosen = surfaces.iter().find(|s| on_course(s)).map(|s| (s, true)).or(surfaces.first().map(|s| (s, false)));
+                let kept = match chosen {
+                    Some((s, in_path)) => {
                         d.scale = s.scale;
                         d.focus_of_expansion = s.focus_of_expansion();
+                        d.in_path = in_path;
                         growing_matches(&s.inliers.iter().map(|&i| matches[i]).collect::<Vec<_>>())
                     }
                     None => Vec::new(),
@@ -416,9 +495,25 @@ impl ObstacleDetector {
             d.outer = outer_points(&d.hull_current);
             d.free_zones = d.outer.as_ref().map(|o| free_zones(o, &self.roi));
         }
-        d.detected = d.hull_points >= 3 && collision_state(d.ratio_mkp, d.ratio_c, &thresholds);
+        d.detected = d.hull_points >= 3 && d.in_path && collision_state(d.ratio_mkp, d.ratio_c, &thresholds);
         d.very_close = d.detected && very_close(d.ratio_mkp, d.ratio_c, &thresholds);
         Ok(d)
+    }
+
+    /// `path_gate`: whether the surface's focus of expansion lies within its
+    /// points' bounding box (current frame) grown by the vehicle's half-size
+    /// at the detection distance and the FOE tolerance.
+    fn on_collision_course(&self, s: &Surface, matches: &[KeypointMatch]) -> bool {
+        let Some(e) = s.focus_of_expansion() else { return false };
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for &i in &s.inliers {
+            let p = matches[i].current;
+            (x0, y0, x1, y1) = (x0.min(p.x), y0.min(p.y), x1.max(p.x), y1.max(p.y));
+        }
+        let c = &self.config;
+        let mx = self.camera.fx * c.path_half_size_m[0] / c.detection_distance_m + c.foe_tolerance_px;
+        let my = self.camera.fy * c.path_half_size_m[1] / c.detection_distance_m + c.foe_tolerance_px;
+        e.x >= x0 - mx && e.x <= x1 + mx && e.y >= y0 - my && e.y <= y1 + my
     }
 
     /// Detects and describes one frame's ROI without touching the ring

@@ -194,13 +194,18 @@ pub fn fit_surfaces(matches: &[KeypointMatch], p: &SurfaceParams) -> Vec<Surface
     out
 }
 
+/// The approaching surfaces: the models expanding (`scale > 1`) with at
+/// least `min_points` inliers, fastest first.
+pub fn approaching_surfaces(matches: &[KeypointMatch], p: &SurfaceParams) -> Vec<Surface> {
+    let mut v: Vec<Surface> = fit_surfaces(matches, p).into_iter().filter(|s| s.scale > 1.0 && s.inliers.len() >= p.min_points).collect();
+    v.sort_by(|a, b| b.scale.total_cmp(&a.scale));
+    v
+}
+
 /// The approaching surface: the fastest-expanding model (`scale > 1`) with
 /// at least `min_points` inliers.
 pub fn approaching_surface(matches: &[KeypointMatch], p: &SurfaceParams) -> Option<Surface> {
-    fit_surfaces(matches, p)
-        .into_iter()
-        .filter(|s| s.scale > 1.0 && s.inliers.len() >= p.min_points)
-        .max_by(|a, b| a.scale.total_cmp(&b.scale))
+    approaching_surfaces(matches, p).into_iter().next()
 }
 
 #[cfg(test)]

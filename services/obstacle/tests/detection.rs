@@ -119,6 +119,47 @@ fn free_zones_follow_the_obstacle_placement() {
 }
 
 #[test]
+fn only_an_obstacle_on_a_collision_course_is_detected() {
+    // The obstacle grows by 1.3 about a point 200 px right of it (its focus
+    // of expansion): it is passing the vehicle on the left, not in the path.
+    let sc = Scene::new("astronaut.png");
+    let (foe, cx, w) = (480.0, 280.0, 100.0);
+    let a = sc.render(cx, 180.0, w, 0.0);
+    let b = sc.render(foe + 1.3 * (cx - foe), 180.0, 1.3 * w, 0.0);
+    let d = pair(ObstacleConfig::default(), &a, &b, 0.25, Some(1.0));
+    let e = d.focus_of_expansion.expect("an expanding surface");
+    assert!((e.x - foe).abs() < 30.0 && (e.y - 180.0).abs() < 30.0, "FOE {e:?}");
+    assert!(!d.detected && !d.in_path && (d.scale - 1.3).abs() < 0.05, "{d:#?}");
+    // Without the path gate the same expansion passes Eq. 4.7.
+    let open = ObstacleConfig { path_gate: false, ..ObstacleConfig::default() };
+    let d = pair(open, &a, &b, 0.25, Some(1.0));
+    assert!(d.detected && d.in_path, "{d:#?}");
+}
+
+#[test]
+fn an_older_reference_gives_a_second_chance() {
+    // t = 0: the obstacle 100 px wide; t = 0.15 s: a blank frame (a camera
+    // glitch); t = 0.45 s: 150 px. At 1 m/s the wanted interval is 0.304 s,
+    // so the blank frame is the first reference ("cannot see"); the one
+    // 0.45 s old (1.5 × the interval) shows s = 1.5 ≥ 1 + 0.45: 0.9 m away.
+    let sc = Scene::new("coffee.png");
+    let frames = [(0.0, sc.render(320.0, 180.0, 100.0, 0.0)), (0.15, uniform(128.0)), (0.45, sc.render(320.0, 180.0, 150.0, 0.0))];
+    let run = |cfg: ObstacleConfig| {
+        let mut det = ObstacleDetector::new(camera(), cfg).unwrap();
+        let (w, h) = (W as usize, H as usize);
+        let mut last = None;
+        for (t, f) in &frames {
+            last = det.process(&bytes(f), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap();
+        }
+        last.expect("a detection at 0.45 s")
+    };
+    let d = run(ObstacleConfig::default());
+    assert!(d.detected && (d.interval_s - 0.45).abs() < 1e-9, "{d:#?}");
+    let single = run(ObstacleConfig { second_reference_factor: 0.0, ..ObstacleConfig::default() });
+    assert!(!single.detected && single.cannot_see && (single.interval_s - 0.3).abs() < 1e-9, "{single:#?}");
+}
+
+#[test]
 fn textureless_or_dark_view_cannot_see() {
     let flat = uniform(128.0);
     for cfg in [ObstacleConfig::default(), ObstacleConfig::seed()] {
@@ -234,7 +275,10 @@ fn detector_and_detection_can_move_between_threads() {
     fn send<T: Send>() {}
     send::<ObstacleDetector>();
     send::<Detection>();
-    let d = pair(ObstacleConfig::default(), &uniform(90.0), &uniform(90.0), 0.3, None);
+    let mut d = pair(ObstacleConfig::default(), &uniform(90.0), &uniform(90.0), 0.3, None);
+    // The measured time is a random float that serde_json's shortest
+    // round-trip may miss by one bit; the rest is deterministic.
+    d.processing_ms = 1.5;
     let json = serde_json::to_string(&d).unwrap();
     let back: Detection = serde_json::from_str(&json).unwrap();
     // (serde_json may round the last bit of a float: compare re-encoded.)
