@@ -103,6 +103,11 @@ pub struct ObstacleConfig {
     /// `uav_width_m` / `uav_height_m` halved (AR.Drone 2.0, 0.52 × 0.13 m).
     pub path_half_size_m: [f64; 2],
     pub foe_tolerance_px: f64,
+    /// `Rule::SpeedAdaptive`: report an obstacle only when this many
+    /// evaluated frames in a row passed Eq. 4.7 (1 = every passing frame):
+    /// agreement over frames against one-frame coincidences, at the cost of
+    /// `confirm_frames − 1` frames of delay.
+    pub confirm_frames: usize,
 }
 
 impl Default for ObstacleConfig {
@@ -131,6 +136,7 @@ impl Default for ObstacleConfig {
             path_gate: true,
             path_half_size_m: [0.26, 0.065],
             foe_tolerance_px: 15.0,
+            confirm_frames: 1,
         }
     }
 }
@@ -163,6 +169,7 @@ impl ObstacleConfig {
             && self.path_half_size_m.iter().all(|h| h.is_finite() && *h >= 0.0)
             && self.foe_tolerance_px.is_finite()
             && self.foe_tolerance_px >= 0.0
+            && self.confirm_frames >= 1
             && self.thresholds.c > 1.0
             && self.thresholds.very_close_c > 1.0;
         if ok {
@@ -189,6 +196,9 @@ pub struct Detection {
     pub cannot_see: bool,
     /// Sec. 5.3: hover now.
     pub very_close: bool,
+    /// Evaluated frames in a row, this one included, that passed Eq. 4.7
+    /// (`detected` needs `confirm_frames` of them).
+    pub passes_in_a_row: usize,
     /// Eq. 4.5 (1 when nothing expands).
     pub ratio_mkp: f64,
     /// Eq. 4.6 (1 when there is no hull).
@@ -243,6 +253,8 @@ pub struct ObstacleDetector {
     extractor: FeatureExtractor,
     matcher: Matcher,
     ring: VecDeque<Stored>,
+    /// Evaluated frames in a row that passed Eq. 4.7.
+    passes: usize,
 }
 
 impl ObstacleDetector {
@@ -256,6 +268,7 @@ impl ObstacleDetector {
             camera,
             roi,
             ring: VecDeque::new(),
+            passes: 0,
         })
     }
 
@@ -272,6 +285,7 @@ impl ObstacleDetector {
     /// Forgets the past frames (e.g. after a camera gap).
     pub fn reset(&mut self) {
         self.ring.clear();
+        self.passes = 0;
     }
 
     /// The speed the interval is computed with, and whether it is assumed.
@@ -342,13 +356,21 @@ impl ObstacleDetector {
         }
         let current = self.extractor.extract(frame, width, height, stride)?;
         if self.ring.back().is_some_and(|s| s.stamp_ns >= stamp_ns) {
-            self.ring.clear();
+            self.reset();
         }
         let wanted = self.wanted_interval_s(speed_mps);
         let result = match self.nearest_reference(stamp_ns, wanted) {
             Some((stored, age)) => {
                 let first = self.evaluate(&stored.features, stored.stamp_ns, &current, stamp_ns, age, speed_mps)?;
-                Some(self.second_chance(first, &current, stamp_ns, wanted, speed_mps)?)
+                let mut d = self.second_chance(first, &current, stamp_ns, wanted, speed_mps)?;
+                // Agreement over frames: `evaluate` judged this pair alone.
+                self.passes = if d.detected { self.passes + 1 } else { 0 };
+                d.passes_in_a_row = self.passes;
+                if self.config.rule == Rule::SpeedAdaptive && self.passes < self.config.confirm_frames {
+                    d.detected = false;
+                    d.very_close = false;
+                }
+                Some(d)
             }
             None => None,
         };
@@ -419,6 +441,7 @@ impl ObstacleDetector {
             detected: false,
             cannot_see: false,
             very_close: false,
+            passes_in_a_row: 0,
             ratio_mkp: 1.0,
             ratio_c: 1.0,
             thresholds,

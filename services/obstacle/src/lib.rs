@@ -36,6 +36,20 @@
 //!   no model. The fastest-expanding model with ≥ 8 points is the obstacle;
 //!   Eq. 4.2 and the hulls use only its points.
 //! - **Robust statistics.** Eq. 4.5 is a 20 % trimmed mean.
+//! - **On a collision course** (`path_gate`). The seed decides from the area
+//!   ratio "and the position of the UAV" (Sec. 4.1); an obstacle the vehicle
+//!   will hit expands about the point it will hit, so the surface's focus of
+//!   expansion must lie within its points' box grown by the vehicle's half
+//!   size (0.26 × 0.065 m, the controller's `uav_width_m` / `uav_height_m`)
+//!   seen at the detection distance, plus 15 px for the FOE's noise. The
+//!   fastest-expanding surface that passes is the obstacle. A tree crown the
+//!   vehicle passes under, an object passing beside, a near object sliding
+//!   across the view in sideways flight expand about a point off them.
+//! - **A second reference** (`second_reference_factor` 1.5). When the frame
+//!   at the wanted interval did not fire but its surface expanded by at
+//!   least half the needed excess (or it could not be seen), the frame 1.5 ×
+//!   as old is compared too, with thresholds for its age (the same distance):
+//!   an independent second chance when the first reference was poor.
 //!
 //! Both rules equalise the ROI with CLAHE (clip limit 2, 4 × 2 tiles) before
 //! SIFT ([`FeatureParams::clahe_clip`], 0 turns it off). SIFT's contrast

@@ -160,6 +160,25 @@ fn an_older_reference_gives_a_second_chance() {
 }
 
 #[test]
+fn agreement_over_frames_delays_the_report() {
+    // 100 px at t = 0, 130 px at 0.25 s, 140 px at 0.333 s: both later
+    // frames pass Eq. 4.7 against the first (thresholds for their age).
+    let sc = Scene::new("astronaut.png");
+    let frames = [(0.0, 100.0), (0.25, 130.0), (1.0 / 3.0, 140.0)];
+    let run = |confirm_frames: usize| -> Vec<(bool, usize)> {
+        let mut det = ObstacleDetector::new(camera(), ObstacleConfig { confirm_frames, ..ObstacleConfig::default() }).unwrap();
+        let (w, h) = (W as usize, H as usize);
+        frames
+            .iter()
+            .filter_map(|&(t, width)| det.process(&bytes(&sc.render(320.0, 180.0, width, 0.0)), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap())
+            .map(|d| (d.detected, d.passes_in_a_row))
+            .collect()
+    };
+    assert_eq!(run(1), vec![(true, 1), (true, 2)]);
+    assert_eq!(run(2), vec![(false, 1), (true, 2)]);
+}
+
+#[test]
 fn textureless_or_dark_view_cannot_see() {
     let flat = uniform(128.0);
     for cfg in [ObstacleConfig::default(), ObstacleConfig::seed()] {
