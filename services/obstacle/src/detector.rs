@@ -398,18 +398,16 @@ impl ObstacleDetector {
 
     /// `Rule::SpeedAdaptive`: when the first reference did not fire but its
     /// surface expanded by at least `second_reference_gate` of the needed
-    /// excess (or the reference frame could not be seen), compare an older reference too (`second_reference_factor` ×
+    /// excess, compare an older reference too (`second_reference_factor` ×
     /// the wanted interval, thresholds for its own age) and report it if it
     /// fires.
     fn second_chance(&self, first: Detection, current: &FrameFeatures, stamp_ns: u64, wanted: f64, speed_mps: Option<f64>) -> Result<Detection, ObstacleError> {
         let c = &self.config;
-        if c.rule != Rule::SpeedAdaptive || c.second_reference_factor == 0.0 || first.detected || current.keypoints.len() < c.min_keypoints {
+        if c.rule != Rule::SpeedAdaptive || c.second_reference_factor == 0.0 || first.detected || first.cannot_see {
             return Ok(first);
         }
-        // A reference frame that could not be seen (a blurred or badly
-        // exposed frame) is always worth a second one.
         let needed = first.thresholds.c.sqrt() - 1.0;
-        if !first.cannot_see && first.scale - 1.0 < c.second_reference_gate * needed {
+        if first.scale - 1.0 < c.second_reference_gate * needed {
             return Ok(first);
         }
         let Some((stored, age)) = self.nearest_reference(stamp_ns, wanted * c.second_reference_factor) else { return Ok(first) };

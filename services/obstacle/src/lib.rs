@@ -47,7 +47,7 @@
 //!   across the view in sideways flight expand about a point off them.
 //! - **A second reference** (`second_reference_factor` 1.5). When the frame
 //!   at the wanted interval did not fire but its surface expanded by at
-//!   least half the needed excess (or it could not be seen), the frame 1.5 ×
+//!   least half the needed excess, the frame 1.5 ×
 //!   as old is compared too, with thresholds for its age (the same distance):
 //!   an independent second chance when the first reference was poor.
 //!

@@ -138,25 +138,26 @@ fn only_an_obstacle_on_a_collision_course_is_detected() {
 
 #[test]
 fn an_older_reference_gives_a_second_chance() {
-    // t = 0: the obstacle 100 px wide; t = 0.15 s: a blank frame (a camera
-    // glitch); t = 0.45 s: 150 px. At 1 m/s the wanted interval is 0.304 s,
-    // so the blank frame is the first reference ("cannot see"); the one
-    // 0.45 s old (1.5 × the interval) shows s = 1.5 ≥ 1 + 0.45: 0.9 m away.
+    // t = 0: the obstacle 100 px wide; t = 0.15 s: 125 px; t = 0.45 s:
+    // 150 px. At 1 m/s the wanted interval is 0.304 s: the frame at 0.15 s
+    // is the first reference, s = 1.2 < 1 + 0.30 but over half that excess,
+    // so the frame 0.45 s old (1.5 × the interval) is compared too: s = 1.5
+    // ≥ 1 + 0.45, the obstacle is 0.9 m away.
     let sc = Scene::new("coffee.png");
-    let frames = [(0.0, sc.render(320.0, 180.0, 100.0, 0.0)), (0.15, uniform(128.0)), (0.45, sc.render(320.0, 180.0, 150.0, 0.0))];
+    let frames = [(0.0, 100.0), (0.15, 125.0), (0.45, 150.0)];
     let run = |cfg: ObstacleConfig| {
         let mut det = ObstacleDetector::new(camera(), cfg).unwrap();
         let (w, h) = (W as usize, H as usize);
         let mut last = None;
-        for (t, f) in &frames {
-            last = det.process(&bytes(f), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap();
+        for &(t, width) in &frames {
+            last = det.process(&bytes(&sc.render(320.0, 180.0, width, 0.0)), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap();
         }
         last.expect("a detection at 0.45 s")
     };
     let d = run(ObstacleConfig::default());
-    assert!(d.detected && (d.interval_s - 0.45).abs() < 1e-9, "{d:#?}");
+    assert!(d.detected && (d.interval_s - 0.45).abs() < 1e-9 && (d.scale - 1.5).abs() < 0.05, "{d:#?}");
     let single = run(ObstacleConfig { second_reference_factor: 0.0, ..ObstacleConfig::default() });
-    assert!(!single.detected && single.cannot_see && (single.interval_s - 0.3).abs() < 1e-9, "{single:#?}");
+    assert!(!single.detected && (single.interval_s - 0.3).abs() < 1e-9 && (single.scale - 1.2).abs() < 0.05, "{single:#?}");
 }
 
 #[test]

@@ -19,6 +19,12 @@
 //! attitude wobble.
 //!
 //! Scoring (per encounter):
+//! - the distance to the obstacle is to its nearest part the vehicle's body
+//!   (0.52 × 0.13 m, the controller's `uav_width_m` × `uav_height_m`) would
+//!   strike flying on: the obstacle "situated in the UAV path" of Table 4.1.
+//!   For a tree whose crown hangs into that band this is the crown (the
+//!   vehicle meets it before the trunk); a crown above it is not in the path,
+//!   and detecting it is early;
 //! - textured, flight: success when the first detection happens with the
 //!   surface between 0.5 and 1.2 m (the target); earlier is "early",
 //!   none before 0.5 m "missed";
@@ -28,10 +34,12 @@
 //!   same window at the assumed speed;
 //! - textureless walls: success when the detector says "cannot see" (or
 //!   detects) before 0.5 m: the controller slows down;
-//! - the free zone: at the first detection the widest τ (Algorithm 8) is
-//!   chosen; it "clears" when it is non-empty and the obstacle's true image
-//!   box covers under 10 % of it (walls wider than the view have no free
-//!   zone and are not counted);
+//! - the free zones: at the first detection, the lateral and the vertical
+//!   zone Algorithm 7 picks are judged against the obstacle's drawn parts
+//!   (rays through the lens model): "clears" when under 10 % of the zone sees
+//!   the obstacle, "passes" when the obstacle ends inside the ROI on that
+//!   side (the zone's outer 8 px strip sees under 10 % of it), so steering
+//!   that way leads past it (walls wider than the view are not counted);
 //! - negatives (objects passing 1.0-2.0 m beside the path, static scenes
 //!   while hovering, sideways flight, forward flight with nothing within 6 m):
 //!   a false alarm is a run of detected frames (one alarm per onset), per 10
@@ -168,7 +176,30 @@ enum Geom {
     Tree { n: f64, e: f64, trunk: f64, hc: f64, hh: f64, rc: f64 },
 }
 
+/// The vehicle's frontal cross-section, width × height (m): the
+/// controller's `uav_width_m` / `uav_height_m` (deploy/config/controller.toml,
+/// the AR.Drone 2.0 body of the seed, Sec. 4.3).
+const BODY_M: (f64, f64) = (0.52, 0.13);
+
 impl Geom {
+    /// Distance (m) from north `x` to the nearest part of the obstacle the
+    /// vehicle's body (camera at east 0, height `alt`) would strike flying on
+    /// along +north: the obstacle "situated in the UAV path" of Table 4.1.
+    /// For a tree whose crown hangs into the body's height band this is the
+    /// crown, which the vehicle meets before the trunk. Sampled on a 9 × 5
+    /// grid over the cross-section (its edges included).
+    fn in_path(&self, x: f64, alt: f64) -> Option<f64> {
+        self.within(x, alt, BODY_M.0 / 2.0, BODY_M.1 / 2.0)
+    }
+
+    /// Nearest part ahead within `hw` sideways and `hh` up or down of the camera.
+    fn within(&self, x: f64, alt: f64, hw: f64, hh: f64) -> Option<f64> {
+        (0..9)
+            .flat_map(|i| (0..5).map(move |j| (-hw + hw * i as f64 / 4.0, alt - hh + hh * j as f64 / 2.0)))
+            .filter_map(|(y, h)| self.distance(x, y, h))
+            .min_by(f64::total_cmp)
+    }
+
     fn distance(&self, x: f64, y: f64, h: f64) -> Option<f64> {
         let circle = |n: f64, e: f64, r: f64| -> Option<f64> {
             let dy = y - e;
@@ -227,9 +258,10 @@ fn make_obstacle(kind: Kind, r: &mut ChaCha8Rng, tx: &Textures, x_s: f64, alt: f
             let hh = (0.3 * height).min(1.2 * rc).max(1e-3);
             let hc = height - hh;
             let e = r.random_range(-0.3..0.3) * trunk;
-            // Where the path meets the tree: the crown if at its height, else the trunk.
+            // Where the path meets the tree: the crown if it hangs into the
+            // vehicle's body height, else the trunk.
             let g0 = Geom::Tree { n: 0.0, e, trunk, hc, hh, rc };
-            let off = -g0.distance(0.0, 0.0, alt).unwrap_or(-trunk);
+            let off = -g0.in_path(0.0, alt).unwrap_or(-trunk);
             let n = x_s + off;
             let bark = tile(&tx.gravel, r.random_range(0.0015..0.003), [0.75, 0.6, 0.45]);
             let leaves = tile(&tx.grass, r.random_range(0.002..0.004), [0.55, 0.95, 0.45]);
@@ -307,6 +339,9 @@ struct Encounter {
     speed: f64,
     /// Surface distance (m) and true time to contact (s) at the first detection.
     first: Option<(f64, f64)>,
+    /// At the first detection, the nearest part within the controller's
+    /// safety envelope (body + Eq. 5.11's 20 cm each side): diagnostics.
+    first_envelope_m: Option<f64>,
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
@@ -318,8 +353,8 @@ struct Encounter {
     /// (1/s, the inverse time to contact) seen then: why a miss was missed.
     max_scale: f64,
     max_inverse_ttc: f64,
-    /// (lateral, vertical) zone of Algorithm 7 clears the obstacle.
-    zone_clears: Option<(bool, bool)>,
+    /// The (lateral, vertical) zones of Algorithm 7 against the truth.
+    zones: Option<ZoneTruth>,
     frames: usize,
 }
 
@@ -421,20 +456,42 @@ fn covered_fraction(model: &PinholeCamera, pose: &CameraPose, o: &Obstacle, rect
     (n > 0).then(|| hit as f64 / n as f64)
 }
 
-/// Whether the free zones of the first detection lead past the obstacle:
-/// (lateral, vertical), each the zone Algorithm 7 picks (process 1: the wider
-/// of τ_l, τ_r; process 2: the wider of τ_u, τ_d; the next waypoint straight
-/// ahead, so ties go left / down as in the controller's `choose_lateral` /
-/// `choose_vertical`). A zone clears when it is non-empty and under 10 % of
-/// it sees the obstacle (the hull of keypoints lies inside the obstacle's
-/// outline, so a thin strip of it is expected at the zone's inner edge).
-fn zone_clears(d: &Detection, model: &PinholeCamera, pose: &CameraPose, o: &Obstacle) -> Option<(bool, bool)> {
+/// How the free zones of the first detection lead past the obstacle, each
+/// for the zone Algorithm 7 picks (process 1: the wider of τ_l, τ_r; process
+/// 2: the wider of τ_u, τ_d; the next waypoint straight ahead, so ties go
+/// left / down as in the controller's `choose_lateral` / `choose_vertical`):
+/// - `clears`: the zone is non-empty and under 10 % of it sees the obstacle
+///   (the hull of keypoints lies inside the obstacle's outline, so a thin
+///   strip of it is expected at the zone's inner edge);
+/// - `passable`: the obstacle ends inside the ROI on that side, i.e. the
+///   zone's outer 8 px strip at the ROI's edge is non-empty and under 10 % of
+///   it sees the obstacle: steering that way leads past it even when the
+///   hull did not reach the outline.
+#[derive(Debug, Clone, Copy, Default)]
+struct ZoneTruth {
+    clears: (bool, bool),
+    passable: (bool, bool),
+}
+
+fn zone_truth(d: &Detection, model: &PinholeCamera, pose: &CameraPose, o: &Obstacle) -> Option<ZoneTruth> {
+    const STRIP: f64 = 8.0;
     let z = d.free_zones?;
-    let judge = |a: (f64, Rect), b: (f64, Rect)| -> bool {
-        let (tau, rect) = if b.0 > a.0 { b } else { a };
-        tau > 0.0 && covered_fraction(model, pose, o, &rect).is_some_and(|f| f < 0.1)
+    let free = |r: Rect| covered_fraction(model, pose, o, &r).is_some_and(|f| f < 0.1);
+    // The picked zone and its outer strip.
+    let pick = |a: (f64, Rect, Rect), b: (f64, Rect, Rect)| -> (bool, bool) {
+        let (tau, rect, strip) = if b.0 > a.0 { b } else { a };
+        (tau > 0.0 && free(rect), tau > 0.0 && free(strip))
     };
-    Some((judge((z.tau_l, z.left), (z.tau_r, z.right)), judge((z.tau_d, z.down), (z.tau_u, z.up))))
+    let (l, r, u, dn) = (z.left, z.right, z.up, z.down);
+    let lat = pick(
+        (z.tau_l, l, Rect { x1: (l.x0 + STRIP).min(l.x1), ..l }),
+        (z.tau_r, r, Rect { x0: (r.x1 - STRIP).max(r.x0), ..r }),
+    );
+    let vert = pick(
+        (z.tau_d, dn, Rect { y0: (dn.y1 - STRIP).max(dn.y0), ..dn }),
+        (z.tau_u, u, Rect { y1: (u.y0 + STRIP).min(u.y1), ..u }),
+    );
+    Some(ZoneTruth { clears: (lat.0, vert.0), passable: (lat.1, vert.1) })
 }
 
 struct Worker {
@@ -483,7 +540,7 @@ impl Worker {
         let mut scene = base.clone();
         scene.obstacles.push(placed.obstacle.clone());
         let mut det = self.detector(cfg)?;
-        let mut e = Encounter { index: i, kind, indoor, scenario, speed, first: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zone_clears: None, frames: 0 };
+        let mut e = Encounter { index: i, kind, indoor, scenario, speed, first: None, first_envelope_m: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -495,7 +552,7 @@ impl Worker {
                 Scenario::Hover => (0.0, travelled),
             };
             // Distance from the camera to the (possibly moved) surface.
-            let Some(dist) = placed.geom.distance(cam_x + shift, 0.0, alt) else { break };
+            let Some(dist) = placed.geom.in_path(cam_x + shift, alt) else { break };
             // Flight ends at END_M. Hover is scored on the true time to
             // contact (0.5-1.2 s), which at 0.5 m/s is still open at 0.4 m:
             // run on until that window has closed too.
@@ -544,11 +601,12 @@ impl Worker {
                     // Shift the surface distance to the compared-frame midpoint? No:
                     // the decision is taken now, at this frame's distance.
                     e.first = Some((dist, dist / speed));
+                    e.first_envelope_m = placed.geom.within(cam_x + shift, alt, BODY_M.0 / 2.0 + 0.2, BODY_M.1 / 2.0 + 0.2);
                     // In hover the camera is still and the obstacle came
                     // closer: judge the zones against where it is now.
                     if !matches!(kind, Kind::Wall | Kind::Textureless) {
                         let now = placed.obstacle.translated(Vector3::new(-shift, 0.0, 0.0));
-                        e.zone_clears = zone_clears(&d, self.cam.model(), &pose, &now);
+                        e.zones = zone_truth(&d, self.cam.model(), &pose, &now);
                     }
                 }
             }
@@ -726,9 +784,11 @@ pub fn run(o: &Options) -> Result<Value> {
                 let early = g.iter().filter(|e| e.early()).count();
                 let firsts: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.0)).collect();
                 let ttcs: Vec<f64> = g.iter().filter_map(|e| e.first.map(|f| f.1)).collect();
-                let zones: Vec<(bool, bool)> = g.iter().filter_map(|e| e.zone_clears).collect();
-                let clears = zones.iter().filter(|z| z.0).count();
-                let clears_v = zones.iter().filter(|z| z.1).count();
+                let zones: Vec<ZoneTruth> = g.iter().filter_map(|e| e.zones).collect();
+                let clears = zones.iter().filter(|z| z.clears.0).count();
+                let clears_v = zones.iter().filter(|z| z.clears.1).count();
+                let passable = zones.iter().filter(|z| z.passable.0).count();
+                let passable_v = zones.iter().filter(|z| z.passable.1).count();
                 let vc = g.iter().filter(|e| e.very_close_before_end).count();
                 rows.push(json!({
                     "type": kind.name(), "environment": if indoor { "indoor" } else { "outdoor" },
@@ -738,6 +798,7 @@ pub fn run(o: &Options) -> Result<Value> {
                     "first_detection_m_p50": quantile(&firsts, 0.5), "first_detection_m_p10": quantile(&firsts, 0.1), "first_detection_m_p90": quantile(&firsts, 0.9),
                     "first_detection_ttc_s_p50": quantile(&ttcs, 0.5),
                     "free_zone_clears": clears, "free_zone_vertical_clears": clears_v, "free_zone_judged": zones.len(),
+                    "free_zone_passable": passable, "free_zone_vertical_passable": passable_v,
                     "very_close_by_0_4m": vc,
                 }));
             }
@@ -757,7 +818,7 @@ pub fn run(o: &Options) -> Result<Value> {
         .filter(|e| !e.success())
         .map(|e| {
             json!({"index": e.index, "type": e.kind.name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
-                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1),
+                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_envelope_m": e.first_envelope_m,
                 "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
         })
         .collect();
@@ -799,14 +860,14 @@ fn machine() -> String {
 pub fn print_table(v: &Value) {
     println!("vnav bench obstacle — {}, {}", v["machine"].as_str().unwrap_or(""), v["image"].as_str().unwrap_or(""));
     println!(
-        "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8} {:>18} {:>14} {:>6}",
-        "type", "env", "scen.", "situated", "detected", "failed", "early", "acc. %", "first det. m p10/50/90", "zone L/R U/D", "vc"
+        "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8} {:>18} {:>14} {:>14} {:>6}",
+        "type", "env", "scen.", "situated", "detected", "failed", "early", "acc. %", "first det. m p10/50/90", "clears LR/UD/n", "passes LR/UD", "vc"
     );
     for r in v["table"].as_array().into_iter().flatten() {
         let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
         let u = |k: &str| r[k].as_u64().unwrap_or(0);
         println!(
-            "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8.1} {:>6.2}/{:>5.2}/{:>5.2} {:>4} {:>4}/{:<4} {:>6}",
+            "{:<17} {:<8} {:<7} {:>8} {:>8} {:>6} {:>6} {:>8.1} {:>6.2}/{:>5.2}/{:>5.2} {:>4}/{:>4}/{:<4} {:>6}/{:<6} {:>6}",
             r["type"].as_str().unwrap_or(""),
             r["environment"].as_str().unwrap_or(""),
             r["scenario"].as_str().unwrap_or(""),
@@ -821,6 +882,8 @@ pub fn print_table(v: &Value) {
             u("free_zone_clears"),
             u("free_zone_vertical_clears"),
             u("free_zone_judged"),
+            u("free_zone_passable"),
+            u("free_zone_vertical_passable"),
             u("very_close_by_0_4m"),
         );
     }
