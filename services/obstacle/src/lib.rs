@@ -67,6 +67,13 @@
 //! textureless walls "cannot see", 1 false alarm in 10.7 min (sideways
 //! flight), CPU per frame p50 9.1 ms / p99 23.2 ms with the ROI, 24.4 / 45.6 ms
 //! with the whole image.
+//! With the path gate and the second reference (session 3), scoring the
+//! distance to the part of the obstacle in the vehicle's path (a tree crown
+//! hanging into the body's height band is the obstacle; one above it is not),
+//! the first 200 of those encounters: 98.9 % of 180 textured (person, box,
+//! pillar 100 %, tree 97.5 %, wall 95 %; the two failures a tree at 1.2003 s
+//! to contact and a wall in outdoor hover at 0.6 m/s), 20/20 textureless
+//! "cannot see", CPU p50 8.3 ms at load ~20 (`bench-results/`).
 //!
 //! ## Decisions where the seed is silent
 //!
