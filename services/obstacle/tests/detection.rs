@@ -119,6 +119,67 @@ fn free_zones_follow_the_obstacle_placement() {
 }
 
 #[test]
+fn only_an_obstacle_on_a_collision_course_is_detected() {
+    // The obstacle grows by 1.3 about a point 200 px right of it (its focus
+    // of expansion): it is passing the vehicle on the left, not in the path.
+    let sc = Scene::new("astronaut.png");
+    let (foe, cx, w) = (480.0, 280.0, 100.0);
+    let a = sc.render(cx, 180.0, w, 0.0);
+    let b = sc.render(foe + 1.3 * (cx - foe), 180.0, 1.3 * w, 0.0);
+    let d = pair(ObstacleConfig::default(), &a, &b, 0.25, Some(1.0));
+    let e = d.focus_of_expansion.expect("an expanding surface");
+    assert!((e.x - foe).abs() < 30.0 && (e.y - 180.0).abs() < 30.0, "FOE {e:?}");
+    assert!(!d.detected && !d.in_path && (d.scale - 1.3).abs() < 0.05, "{d:#?}");
+    // Without the path gate the same expansion passes Eq. 4.7.
+    let open = ObstacleConfig { path_gate: false, ..ObstacleConfig::default() };
+    let d = pair(open, &a, &b, 0.25, Some(1.0));
+    assert!(d.detected && d.in_path, "{d:#?}");
+}
+
+#[test]
+fn an_older_reference_gives_a_second_chance() {
+    // t = 0: the obstacle 100 px wide; t = 0.15 s: 125 px; t = 0.45 s:
+    // 150 px. At 1 m/s the wanted interval is 0.304 s: the frame at 0.15 s
+    // is the first reference, s = 1.2 < 1 + 0.30 but over half that excess,
+    // so the frame 0.45 s old (1.5 × the interval) is compared too: s = 1.5
+    // ≥ 1 + 0.45, the obstacle is 0.9 m away.
+    let sc = Scene::new("coffee.png");
+    let frames = [(0.0, 100.0), (0.15, 125.0), (0.45, 150.0)];
+    let run = |cfg: ObstacleConfig| {
+        let mut det = ObstacleDetector::new(camera(), cfg).unwrap();
+        let (w, h) = (W as usize, H as usize);
+        let mut last = None;
+        for &(t, width) in &frames {
+            last = det.process(&bytes(&sc.render(320.0, 180.0, width, 0.0)), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap();
+        }
+        last.expect("a detection at 0.45 s")
+    };
+    let d = run(ObstacleConfig::default());
+    assert!(d.detected && (d.interval_s - 0.45).abs() < 1e-9 && (d.scale - 1.5).abs() < 0.05, "{d:#?}");
+    let single = run(ObstacleConfig { second_reference_factor: 0.0, ..ObstacleConfig::default() });
+    assert!(!single.detected && (single.interval_s - 0.3).abs() < 1e-9 && (single.scale - 1.2).abs() < 0.05, "{single:#?}");
+}
+
+#[test]
+fn agreement_over_frames_delays_the_report() {
+    // 100 px at t = 0, 130 px at 0.25 s, 140 px at 0.333 s: both later
+    // frames pass Eq. 4.7 against the first (thresholds for their age).
+    let sc = Scene::new("astronaut.png");
+    let frames = [(0.0, 100.0), (0.25, 130.0), (1.0 / 3.0, 140.0)];
+    let run = |confirm_frames: usize| -> Vec<(bool, usize)> {
+        let mut det = ObstacleDetector::new(camera(), ObstacleConfig { confirm_frames, ..ObstacleConfig::default() }).unwrap();
+        let (w, h) = (W as usize, H as usize);
+        frames
+            .iter()
+            .filter_map(|&(t, width)| det.process(&bytes(&sc.render(320.0, 180.0, width, 0.0)), w, h, w, S + (t * 1e9) as u64, Some(1.0)).unwrap())
+            .map(|d| (d.detected, d.passes_in_a_row))
+            .collect()
+    };
+    assert_eq!(run(1), vec![(true, 1), (true, 2)]);
+    assert_eq!(run(2), vec![(false, 1), (true, 2)]);
+}
+
+#[test]
 fn textureless_or_dark_view_cannot_see() {
     let flat = uniform(128.0);
     for cfg in [ObstacleConfig::default(), ObstacleConfig::seed()] {
@@ -234,7 +295,10 @@ fn detector_and_detection_can_move_between_threads() {
     fn send<T: Send>() {}
     send::<ObstacleDetector>();
     send::<Detection>();
-    let d = pair(ObstacleConfig::default(), &uniform(90.0), &uniform(90.0), 0.3, None);
+    let mut d = pair(ObstacleConfig::default(), &uniform(90.0), &uniform(90.0), 0.3, None);
+    // The measured time is a random float that serde_json's shortest
+    // round-trip may miss by one bit; the rest is deterministic.
+    d.processing_ms = 1.5;
     let json = serde_json::to_string(&d).unwrap();
     let back: Detection = serde_json::from_str(&json).unwrap();
     // (serde_json may round the last bit of a float: compare re-encoded.)
