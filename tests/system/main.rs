@@ -3,6 +3,7 @@
 mod bus;
 mod camera;
 mod fly;
+mod ground;
 mod launch;
 mod link;
 mod obstacle;
