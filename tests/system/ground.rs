@@ -87,7 +87,7 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
         }
         assert!(t0.elapsed() < Duration::from_secs(700), "the browser test did not finish: {:?}", b.stderr());
     };
-    let report = b.line(Duration::from_secs(5)).unwrap_or_default();
+    let report = std::iter::from_fn(|| b.line(Duration::from_secs(5))).find(|l| l.starts_with('{')).unwrap_or_default();
     assert!(status.success(), "browser: {report}\n{:?}\nground: {:?}", b.stderr(), ground.stderr().iter().rev().take(20).collect::<Vec<_>>());
     let seen: serde_json::Value = serde_json::from_str(&report).unwrap_or_else(|e| panic!("{e}: {report}"));
 
