@@ -147,7 +147,7 @@ function onEvent(m) {
     case 'pose':
       state.pose = m; pushTrack(state.vo, m.p); bump('poses');
       $('pose-text').innerHTML = `VO ${m.status}: (${m.p.map((v) => v.toFixed(2)).join(', ')}) m, ψ ${(m.yaw * 180 / Math.PI).toFixed(1)}°, ` +
-        `${m.inliers}/${m.matches} inliers, ${m.ms} ms`;
+        `inliers ${m.inliers}, matches ${m.matches}, ${m.ms} ms`;
       break;
     case 'truth': pushTrack(state.truth, m.p); bump('truth'); break;
     case 'plan':
