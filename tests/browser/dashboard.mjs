@@ -3,10 +3,10 @@
 //   node dashboard.mjs URL [--bad-map PATH] [--outside-map YAML] [--screenshot PNG] [--timeout-s N]
 // 1. loads the page and waits until frames of both cameras, poses and every service's
 //    health arrive (the page's DOM counters);
-// 2. bad operator input (a corrupt map, a goal outside a map, an unreadable mission): each
-//    must be refused in the page;
-// 3. waits until the vehicle is armed and airborne, clicks Abort, and waits until the page
-//    shows it landed and disarmed.
+// 2. waits until the vehicle is armed and airborne, clicks Abort, and waits until the page
+//    shows it landed and disarmed;
+// 3. bad operator input (a corrupt map, a goal outside a map, an unreadable mission): each
+//    must be refused in the page.
 // Prints one JSON line with what it saw; exits 1 with the reason on stderr otherwise.
 import { chromium } from 'playwright-core';
 import { mkdtempSync, rmSync } from 'node:fs';
@@ -53,7 +53,6 @@ try {
   seen.link_topics = await page.$$eval('#link tr', (rows) => rows.map((r) => r.dataset.topic));
   seen.cam_down_width = await page.$eval('#cam-down', (e) => e.naturalWidth);
 
-  // 2. Bad operator input: refused, with the reason in the page.
   const submit = async (fill, button) => {
     const n = Number(await page.$eval('#result', (e) => e.dataset.n || 0));
     await fill();
@@ -63,6 +62,16 @@ try {
     seen.results.push(r);
     return r;
   };
+  // 2. Abort a flying vehicle (first: a short flight on a fast machine must not end before), then watch it come down.
+  seen.airborne_ms = await until('the vehicle armed and above 1 m', async () =>
+    (await text('#vehicle-armed')) === 'ARMED' && Number(await text('#vehicle-alt')) > 1.0);
+  seen.altitude_at_abort = Number(await text('#vehicle-alt'));
+  const abort = await submit(async () => {}, '#btn-abort');
+  seen.abort = abort;
+  if (abort.cls !== 'ok') throw new Error(`abort refused: ${abort.text}`);
+  seen.landed_ms = await until('the vehicle landed and disarmed', async () =>
+    (await text('#vehicle-armed')) === 'disarmed' && (await text('#vehicle-landed')) === 'landed', 180000);
+  // 3. Bad operator input: refused, with the reason in the page.
   const badMap = opt('--bad-map');
   if (badMap) {
     await submit(async () => {
@@ -77,15 +86,6 @@ try {
   }
   await submit(async () => { await page.fill('#mission-text', 'waypoints = [[0, 0'); }, '#load-mission');
 
-  // 3. Abort a flying vehicle, then watch it come down.
-  seen.airborne_ms = await until('the vehicle armed and above 1 m', async () =>
-    (await text('#vehicle-armed')) === 'ARMED' && Number(await text('#vehicle-alt')) > 1.0);
-  seen.altitude_at_abort = Number(await text('#vehicle-alt'));
-  const abort = await submit(async () => {}, '#btn-abort');
-  seen.abort = abort;
-  if (abort.cls !== 'ok') throw new Error(`abort refused: ${abort.text}`);
-  seen.landed_ms = await until('the vehicle landed and disarmed', async () =>
-    (await text('#vehicle-armed')) === 'disarmed' && (await text('#vehicle-landed')) === 'landed', 180000);
   const shot = opt('--screenshot');
   if (shot) await page.screenshot({ path: shot, fullPage: true });
   seen.frames_down_end = await num('n-frames-down');

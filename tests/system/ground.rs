@@ -104,7 +104,7 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
     // Bad input: refused in the page, one log line each, nothing published.
     let results = seen["results"].as_array().unwrap();
     assert_eq!(results.len(), 4, "{seen}");
-    for (r, needle) in results[..3].iter().zip(["corrupt.yaml", "outside the map", "does not parse"]) {
+    for (r, needle) in results[1..].iter().zip(["corrupt.yaml", "outside the map", "does not parse"]) {
         assert_eq!(r["cls"], "error", "{r}");
         assert!(r["text"].as_str().unwrap().contains(needle), "{r} should say {needle:?}");
     }
