@@ -10,11 +10,11 @@
 //! pause, resume, land, abort) is published on `mission/plan` and `mission/command`, which
 //! the vehicle's bridge imports, after the checks of [`control`].
 //!
-//! - [`config`]: `deploy/config/ground.toml`.
-//! - [`dashboard`]: message → browser update and snapshot (pure).
-//! - [`control`]: operator input → mission messages, validated (pure but for reading maps).
-//! - [`link`]: the zenoh session.
-//! - [`server`]: axum, the page (`web/`, embedded) and the WebSocket.
+//! - [`config`], `deploy/config/ground.toml`;
+//! - [`dashboard`], message → browser update and snapshot (pure);
+//! - [`control`], operator input → mission messages, validated (pure but for reading maps);
+//! - [`link`], the zenoh session;
+//! - [`server`], axum, the page (`web/`, embedded) and the WebSocket.
 
 pub mod config;
 pub mod control;
