@@ -19,6 +19,14 @@
 //! mean ‖H·x_ref − x_t‖ over the matches (px; false positives make it
 //! large), and the feature-count deviation τ = (1/N) Σ (x_o − x_t)/x_o
 //! (Eq. 3.4) over the N images.
+//!
+//! `--max-side PX` shrinks every image whose longer side exceeds PX (area
+//! interpolation) before the study. Large images are slow here because
+//! the matching is brute force (Eq. 3.5 with kNN both ways): SIFT finds
+//! about 19 000 keypoints on a 1469×1274 satellite map, so one match is
+//! 19 000² 128-float distances twice over, per transformation; the study's
+//! cost grows with the square of the keypoint count, i.e. the fourth power
+//! of the side. 512 px (the textures' size) keeps one image under minutes.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -206,8 +214,30 @@ pub fn list_images(folder: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Runs the study over `images`.
-pub fn study(images: &[PathBuf], progress: bool) -> Result<Vec<Cell>> {
+/// Reads `path` as grey, shrunk (area interpolation) so its longer side is
+/// at most `max_side` when given.
+pub fn load_gray(path: &Path, max_side: Option<u32>) -> Result<Mat> {
+    let img = imgcodecs::imread(&*path.to_string_lossy(), imgcodecs::IMREAD_GRAYSCALE)?;
+    if img.empty() {
+        bail!("cannot decode {}", path.display());
+    }
+    let side = img.cols().max(img.rows());
+    let img = match max_side {
+        Some(0) => bail!("--max-side must be > 0"),
+        Some(m) if side > m as i32 => {
+            let s = m as f64 / side as f64;
+            let sz = Size::new(((img.cols() as f64 * s).round() as i32).max(1), ((img.rows() as f64 * s).round() as i32).max(1));
+            let mut out = Mat::default();
+            imgproc::resize(&img, &mut out, sz, 0.0, 0.0, imgproc::INTER_AREA)?;
+            out
+        }
+        _ => img,
+    };
+    Ok(if img.is_continuous() { img } else { img.try_clone()? })
+}
+
+/// Runs the study over `images` (each shrunk to `max_side`, see [`load_gray`]).
+pub fn study(images: &[PathBuf], max_side: Option<u32>, progress: bool) -> Result<Vec<Cell>> {
     let freak = Freak::new();
     let bar = if progress { indicatif::ProgressBar::new((images.len() * METHODS.len() * (TRANSFORMS.len() + 1)) as u64) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {msg} ({eta})").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
@@ -218,11 +248,7 @@ pub fn study(images: &[PathBuf], progress: bool) -> Result<Vec<Cell>> {
         }
     }
     for (ii, path) in images.iter().enumerate() {
-        let img = imgcodecs::imread(&*path.to_string_lossy(), imgcodecs::IMREAD_GRAYSCALE)?;
-        if img.empty() {
-            bail!("cannot decode {}", path.display());
-        }
-        let img = if img.is_continuous() { img } else { img.try_clone()? };
+        let img = load_gray(path, max_side)?;
         let transformed: Vec<(Mat, Matrix3<f64>)> = TRANSFORMS.iter().enumerate().map(|(k, t)| transform(&img, t, 1000 * ii as u64 + k as u64)).collect::<Result<_>>()?;
         for (mi, m) in METHODS.iter().enumerate() {
             bar.set_message(format!("{} {m}", path.file_name().unwrap_or_default().to_string_lossy()));
@@ -288,9 +314,10 @@ pub fn study(images: &[PathBuf], progress: bool) -> Result<Vec<Cell>> {
     Ok(acc)
 }
 
-pub fn markdown(cells: &[Cell], images: usize) -> String {
+pub fn markdown(cells: &[Cell], images: usize, max_side: Option<u32>) -> String {
+    let size = max_side.map_or(String::new(), |m| format!(", longer side shrunk to ≤ {m} px"));
     let mut s = format!(
-        "# Feature study (seed Sec. 3.3) — {images} image(s)\n\nSURF / SURF-FREAK: absent (OpenCV built without xfeatures2d).\n\n\
+        "# Feature study (seed Sec. 3.3) — {images} image(s){size}\n\nSURF / SURF-FREAK: absent (OpenCV built without xfeatures2d).\n\n\
          | method | transform | features | time/frame ms | time/feature ms | matched % | correct % | det. error px | τ |\n|---|---|---|---|---|---|---|---|---|\n"
     );
     for c in cells {
@@ -347,11 +374,11 @@ fn plot(cells: &[Cell], path: &Path) -> Result<()> {
 }
 
 /// The `vnav features` command.
-pub fn run(folder: &Path, out: Option<&Path>) -> Result<()> {
+pub fn run(folder: &Path, out: Option<&Path>, max_side: Option<u32>) -> Result<()> {
     opencv::core::set_num_threads(1)?;
     let images = list_images(folder)?;
-    let cells = study(&images, true)?;
-    let md = markdown(&cells, images.len());
+    let cells = study(&images, max_side, true)?;
+    let md = markdown(&cells, images.len(), max_side);
     println!("{md}");
     let dir = out.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
     std::fs::create_dir_all(&dir)?;
@@ -394,6 +421,21 @@ mod tests {
         let (_, h) = transform(&img, "rot30", 1).unwrap();
         let (x, y) = apply(&h, Point2f::new(99.5, 99.5));
         assert!((x - 99.5).abs() < 1e-9 && (y - 99.5).abs() < 1e-9, "centre fixed");
+    }
+
+    #[test]
+    fn max_side_shrinks_only_larger_images() {
+        let dir = std::env::temp_dir().join(format!("vnav-features-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.png");
+        imgcodecs::imwrite(&*p.to_string_lossy(), &checker(), &Vector::new()).unwrap();
+        let size = |m: Option<u32>| load_gray(&p, m).map(|i| (i.cols(), i.rows()));
+        assert_eq!(size(None).unwrap(), (320, 240));
+        assert_eq!(size(Some(160)).unwrap(), (160, 120));
+        assert_eq!(size(Some(512)).unwrap(), (320, 240));
+        assert!(size(Some(0)).is_err());
+        assert!(load_gray(&dir.join("missing.png"), None).is_err());
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -144,6 +144,9 @@ enum Cmd {
         /// Output folder for features.{md,csv,svg} (default: current folder).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Shrink images whose longer side exceeds this many pixels (brute-force matching grows with the square of the keypoint count).
+        #[arg(long)]
+        max_side: Option<u32>,
     },
     /// Score algorithms on recorded data.
     Eval {
@@ -398,7 +401,7 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Features { folder, out } => features::run(&folder, out.as_deref())?,
+        Cmd::Features { folder, out, max_side } => features::run(&folder, out.as_deref(), max_side)?,
         Cmd::Eval { what: EvalCmd::Vo { folder, calib, initial_altitude, config, out } } => {
             let o = eval_vo::Options { folder, calib, initial_altitude, mode: config, out };
             let r = eval_vo::run(&o)?;

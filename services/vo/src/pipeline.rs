@@ -24,7 +24,7 @@ use crate::illumination::{Gamma, correct_illumination};
 use crate::matching::{MatchParams, match_symmetric};
 use crate::quality::{FrameCheckParams, FrameDefect, check_frame, frame_stats};
 use crate::ransac::{RansacParams, ransac_homography};
-use crate::tracking::{Pyramid, TrackerParams, track_points_from};
+use crate::tracking::{Pyramid, TrackerParams, Warp, track_points_warped};
 use crate::{GrayImage, VoError};
 
 /// Keyframe matching (beyond the seed): match against a keyframe until the
@@ -58,12 +58,28 @@ impl Default for KeyframeParams {
 #[serde(default)]
 pub struct FusionParams {
     pub enabled: bool,
-    /// Weight of the IMU roll and pitch (0 = VO only, 1 = IMU only).
+    /// Weight of the IMU roll and pitch (0 = VO only, 1 = IMU only). High,
+    /// although the measurement is noisy (0.5° in `vnav bench vo`): the
+    /// homography's tilt is the weakly observed part of its motion, and
+    /// trusting it more did worse (rectangle ATE 0.105 m at 0.9, 0.120 m at
+    /// 0.2, 0.201 m at 0.05; 1.0 as 0.9).
     pub attitude_weight: f64,
     /// Weight of the IMU yaw (magnetometer-aided yaw drifts and suffers
-    /// from interference, so it is trusted less than roll/pitch).
+    /// from interference, so it is trusted less than roll/pitch). The
+    /// image's own yaw (rotation about the optical axis) is precise and
+    /// drifts slowly, while each keyframe freezes the yaw error of the frame
+    /// it was made at and turns it into a cross-track error of everything
+    /// after: 0.02 per frame (a time constant of ≈ 1.7 s at 30 Hz) averages
+    /// the measurement's noise (1° in `vnav bench vo`) down to ≈ 0.1° and
+    /// took the rectangle flight's ATE from 0.105 m (weight 0.1) to 0.095 m;
+    /// 0 (no correction) let the VO's yaw drift: 0.179 m.
     pub yaw_weight: f64,
-    /// Weight of the altitude sensor on z.
+    /// Weight of the altitude sensor on z. Altitude error is scale error of
+    /// every displacement measured from the keyframe: 0.1 per frame averages
+    /// the sonar's ≈ 1.6 cm noise over ~10 frames (0.3 before: ATE 0.095 →
+    /// 0.092 m on the rectangle with the yaw weight above; the random
+    /// flight 0.180 m with the old 0.1 / 0.3, 0.152 m with 0.02 / 0.1).
+    /// (`vnav bench vo --configs fast_fused`, session 3.)
     pub altitude_weight: f64,
     /// Keep the ground point on the optical axis when correcting (moves the
     /// position with the tilt correction); off = position kept.
@@ -72,7 +88,7 @@ pub struct FusionParams {
 
 impl Default for FusionParams {
     fn default() -> Self {
-        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.1, altitude_weight: 0.3, keep_axis_point: true }
+        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.02, altitude_weight: 0.1, keep_axis_point: true }
     }
 }
 
@@ -91,11 +107,15 @@ pub struct TrackingParams {
     /// more robust to fast rotation, whose appearance change a translating
     /// 11×11 window does not model, but each frame adds its error).
     pub keyframe_template: bool,
+    /// Sample each track's window through the local warp (Jacobian) of the
+    /// predicted keyframe → frame homography, so the window follows the
+    /// zoom of climbs and the rotation of yaw (with `keyframe_template`).
+    pub warp_window: bool,
 }
 
 impl Default for TrackingParams {
     fn default() -> Self {
-        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300, keyframe_template: true }
+        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300, keyframe_template: true, warp_window: false }
     }
 }
 
@@ -823,7 +843,12 @@ impl VisualOdometry {
             .iter()
             .map(|t| transfer(&self.step_motion, &Point2::new(t.1.x as f64, t.1.y as f64)).map_or(t.1, |q| Point2::new(q.x as f32, q.y as f32)))
             .collect();
-        let tracked = track_points_from(key, pyr, &key_pts, Some(&guesses), &self.config.tracking.tracker);
+        // The predicted keyframe → frame homography's local warp per track.
+        let warps: Option<Vec<Warp>> = (self.config.tracking.warp_window && self.config.tracking.keyframe_template).then(|| {
+            let hp = self.step_motion * reference.h_last;
+            key_pts.iter().map(|k| homography_jacobian(&hp, k.x as f64, k.y as f64)).collect()
+        });
+        let tracked = track_points_warped(key, pyr, &key_pts, Some(&guesses), warps.as_deref(), &self.config.tracking.tracker);
         let mut kept = Vec::with_capacity(tracked.len());
         for (t, p) in reference.tracks.iter().zip(tracked) {
             if let Some(p) = p {
@@ -856,6 +881,19 @@ impl VisualOdometry {
     }
 }
 
+/// The Jacobian of `h` at (x, y): how offsets around the point map, as a
+/// [`Warp`]; identity when `h` is singular there.
+fn homography_jacobian(h: &Matrix3<f64>, x: f64, y: f64) -> Warp {
+    let w = h[(2, 0)] * x + h[(2, 1)] * y + h[(2, 2)];
+    if w.abs() < 1e-9 {
+        return [1.0, 0.0, 0.0, 1.0];
+    }
+    let u = (h[(0, 0)] * x + h[(0, 1)] * y + h[(0, 2)]) / w;
+    let v = (h[(1, 0)] * x + h[(1, 1)] * y + h[(1, 2)]) / w;
+    let j = [(h[(0, 0)] - u * h[(2, 0)]) / w, (h[(0, 1)] - u * h[(2, 1)]) / w, (h[(1, 0)] - v * h[(2, 0)]) / w, (h[(1, 1)] - v * h[(2, 1)]) / w];
+    if j.iter().all(|a| a.is_finite()) { j.map(|a| a as f32) } else { [1.0, 0.0, 0.0, 1.0] }
+}
+
 // The service moves the estimator into its worker thread.
 const _: fn() = || {
     fn send<T: Send>() {}
@@ -877,6 +915,19 @@ mod tests {
         assert!(p.keyframe.enabled && !p.fusion.enabled);
         assert_eq!(p.matching.ratio, 0.7);
         assert_eq!(p.ransac, RansacParams::default());
+    }
+
+    #[test]
+    fn homography_jacobian_is_the_local_linear_map() {
+        let h = Matrix3::new(1.1, -0.2, 5.0, 0.15, 0.95, -3.0, 1e-4, -2e-4, 1.0);
+        let (x, y) = (120.0, 80.0);
+        let j = homography_jacobian(&h, x, y);
+        let at = |x: f64, y: f64| transfer(&h, &Point2::new(x, y)).unwrap();
+        let (p, px, py) = (at(x, y), at(x + 1e-3, y), at(x, y + 1e-3));
+        for (a, b) in [(j[0], (px.x - p.x) / 1e-3), (j[1], (py.x - p.x) / 1e-3), (j[2], (px.y - p.y) / 1e-3), (j[3], (py.y - p.y) / 1e-3)] {
+            assert!((a as f64 - b).abs() < 1e-4, "{a} vs {b}");
+        }
+        assert_eq!(homography_jacobian(&Matrix3::identity(), 3.0, 4.0), [1.0, 0.0, 0.0, 1.0]);
     }
 
     #[test]

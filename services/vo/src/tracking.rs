@@ -144,6 +144,42 @@ pub fn track_points(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>], p: &
 /// error, not the whole image motion (tens of pixels per frame at 2 m/s
 /// and 1.5 m, more than a 3-level 11×11 pyramid reliably covers).
 pub fn track_points_from(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>], guesses: Option<&[Point2<f32>]>, p: &TrackerParams) -> Vec<Option<Point2<f32>>> {
+    track_points_warped(prev, next, points, guesses, None, p)
+}
+
+/// A 2×2 local warp `[a00, a01, a10, a11]` (row-major): template offsets
+/// → offsets in the new frame.
+pub type Warp = [f32; 4];
+
+/// Samples the window of `next` centred on (cx, cy) along the warped
+/// offsets `A·(i − r, j − r)`.
+fn sample_warped(img: &[f32], w: usize, h: usize, cx: f32, cy: f32, r: usize, a: &Warp, out: &mut [f32]) {
+    let n = 2 * r + 1;
+    for j in 0..n {
+        let oy = j as f32 - r as f32;
+        for i in 0..n {
+            let ox = i as f32 - r as f32;
+            out[j * n + i] = bilinear(img, w, h, cx + a[0] * ox + a[1] * oy, cy + a[2] * ox + a[3] * oy);
+        }
+    }
+}
+
+/// As [`track_points_from`], with the window of the new frame sampled
+/// through a local warp per point (e.g. the Jacobian of the predicted
+/// keyframe → frame homography): a translating window cannot follow the
+/// zoom of a climb or the rotation of a yaw between the keyframe and the
+/// frame, and its centre then slips; with the predicted warp only the
+/// translation is left to estimate. The Gauss-Newton step is solved in
+/// template axes (template gradients, as in the plain tracker) and mapped
+/// through the warp: `d = A·d_t`.
+pub fn track_points_warped(
+    prev: &Pyramid,
+    next: &Pyramid,
+    points: &[Point2<f32>],
+    guesses: Option<&[Point2<f32>]>,
+    warps: Option<&[Warp]>,
+    p: &TrackerParams,
+) -> Vec<Option<Point2<f32>>> {
     let nl = prev.levels.len().min(next.levels.len());
     let hw = p.half_window;
     let r = hw as isize;
@@ -160,6 +196,8 @@ pub fn track_points_from(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>],
             let top = 1.0 / (1u32 << (nl.max(1) - 1)) as f32;
             let mut g = guesses.and_then(|gs| gs.get(i)).map_or((0f32, 0f32), |q| ((q.x - pt.x) * top, (q.y - pt.y) * top));
             let mut residual = 0f32;
+            // Identity warps take the fast shared-weight sampler.
+            let warp = warps.and_then(|ws| ws.get(i)).filter(|a| (a[0] - 1.0).abs() + a[1].abs() + a[2].abs() + (a[3] - 1.0).abs() > 1e-3);
             for l in (0..nl).rev() {
                 let (lp, ln) = (&prev.levels[l], &next.levels[l]);
                 let s = 1.0 / (1u32 << l) as f32;
@@ -189,7 +227,10 @@ pub fn track_points_from(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>],
                     if !(qx >= -(r as f32) && qy >= -(r as f32) && qx <= (ln.w + hw) as f32 && qy <= (ln.h + hw) as f32) {
                         return None;
                     }
-                    sample_window(&ln.img, ln.w, ln.h, qx, qy, hw, &mut cur);
+                    match warp {
+                        Some(a) => sample_warped(&ln.img, ln.w, ln.h, qx, qy, hw, a, &mut cur),
+                        None => sample_window(&ln.img, ln.w, ln.h, qx, qy, hw, &mut cur),
+                    }
                     let (mut bx, mut by) = (0f32, 0f32);
                     let mut res = 0f32;
                     for k in 0..npx {
@@ -199,8 +240,11 @@ pub fn track_points_from(prev: &Pyramid, next: &Pyramid, points: &[Point2<f32>],
                         res += e.abs();
                     }
                     residual = res / npx as f32;
-                    let ux = (gyy * bx - gxy * by) / det;
-                    let uy = (gxx * by - gxy * bx) / det;
+                    let (tx, ty) = ((gyy * bx - gxy * by) / det, (gxx * by - gxy * bx) / det);
+                    let (ux, uy) = match warp {
+                        Some(a) => (a[0] * tx + a[1] * ty, a[2] * tx + a[3] * ty),
+                        None => (tx, ty),
+                    };
                     d.0 += ux;
                     d.1 += uy;
                     if ux * ux + uy * uy < p.epsilon * p.epsilon {
@@ -246,6 +290,25 @@ mod tests {
         let guess = [Point2::new(79.0f32, 48.5)];
         let q = track_points_from(&pa, &pfar, &p0, Some(&guess), &TrackerParams::default())[0].expect("tracked from the guess");
         assert!((q.x - 80.4).abs() < 0.1 && (q.y - 47.8).abs() < 0.1, "{q}");
+        // Zoomed by 1.25 about (80, 60) and rotated by 10°: a translating
+        // window slips, the warped window (the true Jacobian) follows.
+        let (c, sn) = (10f32.to_radians().cos(), 10f32.to_radians().sin());
+        let z = 1.25f32;
+        let zoom: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32 - 80.0, (i / w) as f32 - 60.0);
+                // Inverse map: new pixel → template pixel.
+                f(80.0 + (c * x + sn * y) / z, 60.0 + (-sn * x + c * y) / z).round() as u8
+            })
+            .collect();
+        let pz = Pyramid::new(&GrayImage::packed(&zoom, w, h).unwrap(), 3);
+        let p1 = [Point2::new(70.0f32, 55.0)];
+        let (dx, dy) = (p1[0].x - 80.0, p1[0].y - 60.0);
+        let truth = Point2::new(80.0 + z * (c * dx - sn * dy), 60.0 + z * (sn * dx + c * dy));
+        let a: Warp = [z * c, -z * sn, z * sn, z * c];
+        let guess = [Point2::new(truth.x + 0.8, truth.y - 0.6)];
+        let warped = track_points_warped(&pa, &pz, &p1, Some(&guess), Some(&[a]), &TrackerParams::default())[0].expect("tracked with the warp");
+        assert!((warped - truth).norm() < 0.1, "{warped} vs {truth}");
         // A flat image cannot be tracked.
         let flat = vec![100u8; w * h];
         let pf = Pyramid::new(&GrayImage::packed(&flat, w, h).unwrap(), 3);
