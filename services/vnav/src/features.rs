@@ -22,11 +22,11 @@
 //!
 //! `--max-side PX` shrinks every image whose longer side exceeds PX (area
 //! interpolation) before the study. Large images are slow here because
-//! the matching is brute force (Eq. 3.5 with kNN both ways): SIFT finds
-//! about 19 000 keypoints on a 1469×1274 satellite map, so one match is
-//! 19 000² 128-float distances twice over, per transformation; the study's
-//! cost grows with the square of the keypoint count, i.e. the fourth power
-//! of the side. 512 px (the textures' size) keeps one image under minutes.
+//! the matching is brute force (Eq. 3.5 with kNN both ways), so its cost
+//! grows with the square of the keypoint count, i.e. the fourth power of
+//! the side: SIFT found ≈ 4 200 keypoints per 512×512 texture, and a
+//! 1469×1274 satellite map has 7× the pixels, so (by that density) ≈ 7× the
+//! keypoints and ≈ 50× the matching time per transformation.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -156,7 +156,12 @@ fn fusion_corrects_a_wrong_initial_altitude() {
     let scene = Scene::new("gravel.png", 0.006);
     let n = 24;
     let mut finals = Vec::new();
-    for cfg in [VoConfig::seed(), VoConfig::fused()] {
+    let mut fused_cfg = VoConfig::fused();
+    // 24 frames to converge in: the pull of 0.3 per frame. The default 0.1
+    // is tuned for the sonar's noise when ζ is right from the first frame
+    // (`vnav bench vo`) and takes about three times as long (0.13 m here).
+    fused_cfg.fusion.altitude_weight = 0.3;
+    for cfg in [VoConfig::seed(), fused_cfg] {
         let fused = cfg.fusion.enabled;
         let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.4), ..cfg }, camera()).unwrap();
         let mut err = 0.0;
