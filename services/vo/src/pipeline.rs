@@ -110,6 +110,9 @@ pub struct TrackingParams {
     /// Sample each track's window through the local warp (Jacobian) of the
     /// predicted keyframe → frame homography, so the window follows the
     /// zoom of climbs and the rotation of yaw (with `keyframe_template`).
+    /// Off: measured worse on the rectangle flight (ATE 0.159 m against
+    /// 0.092 m, `vnav bench vo`, fast_fused, session 3), where the
+    /// translating window sees no zoom or yaw to follow.
     pub warp_window: bool,
 }
 
