@@ -92,3 +92,6 @@ fn topic_specs() {
     assert_eq!(topics::spec_by_name("vo/pose").unwrap().schema, "vnav.VoPose");
     assert!(topics::spec_by_name("nope").is_none());
 }
+
+#[path = "tests_fuzz.rs"]
+mod fuzz;
