@@ -13,9 +13,19 @@ use crate::*;
 /// Cases per property: enough to reach every branch of the decoders, small for CI.
 const CASES: u32 = 256;
 
+/// CI runs a fixed, deterministic set of cases (`CASES`, a fixed seed): a failure is
+/// reproducible and a rare chance hit cannot make CI flaky. A longer fuzzing run:
+/// `PROPTEST_CASES=100000 PROPTEST_RNG_SEED=<n> cargo test -p <crate> fuzz`.
 fn config() -> ProptestConfig {
-    // No persistence file next to the sources: a failure prints its minimal input instead.
-    ProptestConfig { cases: CASES, failure_persistence: None, ..ProptestConfig::default() }
+    let env = ProptestConfig::default(); // reads PROPTEST_CASES / PROPTEST_RNG_SEED
+    let set = |var: &str| std::env::var_os(var).is_some();
+    ProptestConfig {
+        cases: if set("PROPTEST_CASES") { env.cases } else { CASES },
+        rng_seed: if set("PROPTEST_RNG_SEED") { env.rng_seed } else { proptest::test_runner::RngSeed::Fixed(0x5eed_5c4e) },
+        // No persistence file next to the sources: a failure prints its minimal input instead.
+        failure_persistence: None,
+        ..env
+    }
 }
 
 /// Field values for the sample messages: text, a float, a count and a flag.

@@ -9,22 +9,27 @@ use std::time::Duration;
 
 use vnav_tests::{Proc, cmd, unique_vehicle};
 
-fn repo() -> PathBuf {
+pub(crate) fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn out_dir() -> PathBuf {
+pub(crate) fn out_dir() -> PathBuf {
     std::env::temp_dir().join(format!("vnav-fly-{}", unique_vehicle("out")))
 }
 
 /// `vnav fly deploy/missions/hop.toml` on its own bus domain and ports, output in `out`.
-fn fly_hop(vehicle: &str, out: &std::path::Path, lockstep: bool) -> Proc {
+pub(crate) fn fly_hop(vehicle: &str, out: &std::path::Path, lockstep: bool) -> Proc {
+    fly("deploy/missions/hop.toml", vehicle, out, lockstep)
+}
+
+/// `vnav fly <mission>` (a path from the repository root) on its own bus domain and ports.
+pub(crate) fn fly(mission: &str, vehicle: &str, out: &std::path::Path, lockstep: bool) -> Proc {
     let mavlink = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let link = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut c = cmd("vnav", vehicle);
     // The simulator writes its cameras' calibration under the run dir: not into the repository.
     c.env("VNAV_RUN_DIR", out);
-    c.current_dir(repo()).args(["fly", "deploy/missions/hop.toml", "--out"]).arg(out);
+    c.current_dir(repo()).args(["fly", mission, "--out"]).arg(out);
     if lockstep {
         c.arg("--lockstep");
     }
@@ -59,7 +64,7 @@ fn a_lockstep_mission_on_vo_alone_lands_at_the_goal() {
 
 /// The pid in a launcher line `launch: started controller (pid 1234)` /
 /// `launch: restarted controller (pid 1234, …`.
-fn pid_in(line: &str) -> Option<i32> {
+pub(crate) fn pid_in(line: &str) -> Option<i32> {
     let rest = &line[line.find("(pid ")? + 5..];
     rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
 }

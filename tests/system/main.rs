@@ -2,6 +2,7 @@
 
 mod bus;
 mod camera;
+mod faults;
 mod fly;
 mod launch;
 mod link;

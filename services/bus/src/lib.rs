@@ -13,6 +13,7 @@
 //! environment the launcher gives it, subscribe, publish, then
 //! [`node::Node::run`] over incoming events.
 
+pub mod checkpoint;
 pub mod clock;
 pub mod config;
 pub mod ipc;

@@ -68,6 +68,7 @@ pub struct Status {
 
 pub struct Node {
     name: String,
+    vehicle: String,
     bus: Bus,
     drops: DropCounter,
     health: Publisher<Health>,
@@ -108,6 +109,7 @@ impl Node {
         tracing::info!(service = name, vehicle, restarts, "started (pid {})", std::process::id());
         Ok(Node {
             name: name.to_string(),
+            vehicle: vehicle.to_string(),
             bus,
             drops: Arc::new(AtomicU64::new(0)),
             health,
@@ -121,6 +123,21 @@ impl Node {
 
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// How often the launcher restarted this service (`VNAV_RESTARTS`).
+    pub fn restarts(&self) -> u32 {
+        self.restarts
+    }
+
+    /// This service's checkpoint `what` (see [`crate::checkpoint`]). On a first start (not a
+    /// restart) an old one, from an earlier flight, is removed: only a restart resumes.
+    pub fn checkpoint_path(&self, what: &str) -> PathBuf {
+        let p = crate::checkpoint::dir(&self.vehicle).join(format!("{}.{what}", self.name));
+        if self.restarts == 0 {
+            let _ = std::fs::remove_file(&p);
+        }
+        p
     }
 
     pub fn bus(&self) -> &Bus {

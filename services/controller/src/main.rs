@@ -55,7 +55,7 @@ use vnav_controller::{
     Controller, ControllerConfig, ControllerInputs, FreeZones, HullBounds, Mode, ObstacleState, PoseEstimate, Waypoint,
     YawIntegrator,
 };
-use vnav_schemas::{ControlMode, ControllerCommand, MissionAction, Nav, Stamp, VoStatus, topics};
+use vnav_schemas::{ControlMode, ControllerCommand, MissionAction, Nav, PlannerPath, Stamp, VoStatus, topics};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 enum PoseSource {
@@ -272,6 +272,14 @@ fn main() -> Result<()> {
     // Stamp of the pose of the last pose-driven step.
     let mut last_pose_step: Option<u64> = None;
     let mut seq = 0u64;
+    // The rest of the path being flown (current target on, detours included), checkpointed
+    // whenever the target changes: a controller restarted mid-flight takes the same path up
+    // at the same target instead of flying back to its first waypoint.
+    let checkpoint = node.checkpoint_path("rest");
+    let mut resumed = vnav_bus::checkpoint::load::<PlannerPath>(&checkpoint);
+    // (mission id, path id) of the path flown, and the (target index, length) checkpointed.
+    let mut flying: Option<(u64, u64)> = None;
+    let mut saved: Option<(usize, usize)> = None;
 
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     node.run(&[&vo, &truth, &paths, &obstacles, &vehicle, &commands], Some(period), |event, _status| {
@@ -317,7 +325,14 @@ fn main() -> Result<()> {
                         _ => Replan::Idle,
                     };
                     tracing::info!("path {} ({}): {} waypoints", p.path_id, p.planner, p.waypoints.len());
-                    let wps: Vec<Waypoint> = p.waypoints.iter().map(|w| Waypoint { x: w.x, y: w.y, z: w.z, psi: w.yaw }).collect();
+                    let wp = |w: &vnav_schemas::Waypoint| Waypoint { x: w.x, y: w.y, z: w.z, psi: w.yaw };
+                    let mut wps: Vec<Waypoint> = p.waypoints.iter().map(wp).collect();
+                    if let Some(r) = resumed.take().filter(|r| (r.mission_id, r.path_id) == (p.mission_id, p.path_id) && !r.waypoints.is_empty()) {
+                        tracing::info!("restart: path {} taken up at waypoint ({:.2}, {:.2}), {} to go", p.path_id, r.waypoints[0].x, r.waypoints[0].y, r.waypoints.len());
+                        wps = r.waypoints.iter().map(wp).collect();
+                    }
+                    flying = Some((p.mission_id, p.path_id));
+                    saved = None;
                     paused = None;
                     ctl.set_path(wps);
                 }
@@ -406,6 +421,19 @@ fn main() -> Result<()> {
                     obstacle
                 };
                 let cmd = ctl.step(&ControllerInputs { pose, obstacle, dt });
+                if let (Some((mission_id, path_id)), Some(f)) = (flying, ctl.follower())
+                    && saved != Some((f.current_index(), f.waypoints().len()))
+                {
+                    saved = Some((f.current_index(), f.waypoints().len()));
+                    let rest = f.waypoints()[f.current_index().min(f.waypoints().len())..]
+                        .iter()
+                        .map(|w| vnav_schemas::Waypoint { x: w.x, y: w.y, z: w.z, yaw: w.psi })
+                        .collect();
+                    let rest = PlannerPath { mission_id, path_id, waypoints: rest, planner: "rest".into(), ..Default::default() };
+                    if let Err(e) = vnav_bus::checkpoint::save(&checkpoint, &rest) {
+                        tracing::warn!("checkpoint not written: {e:#}");
+                    }
+                }
                 let yaw_sp = match pose {
                     Some(p) => yaw.step(p.attitude[2], cmd.nav.yaw_rate, dt),
                     None => {

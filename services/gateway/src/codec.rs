@@ -107,7 +107,7 @@ impl Decoder {
         self.buf.clear();
         self.in_junk = false;
         self.buf.extend_from_slice(bytes);
-        let out = self.drain();
+        let out = self.drain(true);
         if !self.buf.is_empty() {
             // A truncated frame (or a STX too near the end) that can never complete.
             if !self.in_junk {
@@ -121,10 +121,13 @@ impl Decoder {
     /// Appends stream bytes; returns every frame now complete.
     pub fn push_stream(&mut self, bytes: &[u8]) -> Vec<Received> {
         self.buf.extend_from_slice(bytes);
-        self.drain()
+        self.drain(false)
     }
 
-    fn drain(&mut self) -> Vec<Received> {
+    /// `datagram`: the buffer is all there will be, so a candidate that would need more bytes
+    /// is junk, and the frames behind it are still looked for (found by fuzzing: a stray STX
+    /// whose length byte points past the end used to hide every frame after it).
+    fn drain(&mut self, datagram: bool) -> Vec<Received> {
         let mut out = Vec::new();
         let mut pos = 0usize;
         while pos < self.buf.len() {
@@ -149,6 +152,13 @@ impl Decoder {
                 Step::Skip => {
                     // The STX was junk: what follows is part of the same junk run.
                     self.in_junk = true;
+                    pos += 1;
+                }
+                Step::NeedMore if datagram => {
+                    if !self.in_junk {
+                        self.stats.malformed += 1;
+                        self.in_junk = true;
+                    }
                     pos += 1;
                 }
                 Step::NeedMore => break,

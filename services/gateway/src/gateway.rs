@@ -14,7 +14,7 @@ use crate::telemetry::Telemetry;
 use crate::watchdog::{Supervision, Watchdog};
 use crate::GatewayError;
 use mavlink::dialects::ardupilotmega::{
-    self as apm, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType,
+    self as apm, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType,
     VISION_POSITION_ESTIMATE_DATA,
 };
 use mavlink::{MavHeader, MessageData};
@@ -28,6 +28,8 @@ use vnav_schemas::{
 const STREAM_BEFORE_MODE_NS: u64 = 500_000_000;
 /// A new controller command goes out at once unless a setpoint left less than this ago.
 const MIN_SETPOINT_GAP_NS: u64 = 5_000_000;
+/// How often a HEARTBEAT is asked for until the autopilot is found.
+const HEARTBEAT_REQUEST_PERIOD_NS: u64 = 200_000_000;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
@@ -133,6 +135,7 @@ pub struct Gateway {
     reported_unsupported: bool,
     reported_mismatch: bool,
     reported_supervision: Supervision,
+    next_heartbeat_request_ns: Option<u64>,
 }
 
 fn step_cmd(cmd: MavCmd, params: [f32; 7], what: String) -> Step {
@@ -169,6 +172,7 @@ impl Gateway {
             reported_unsupported: false,
             reported_mismatch: false,
             reported_supervision: Supervision::Idle,
+            next_heartbeat_request_ns: None,
         })
     }
 
@@ -264,7 +268,8 @@ impl Gateway {
                 }
             }
             MavMessage::GLOBAL_POSITION_INT(g) => {
-                self.home_amsl = Some((g.alt - g.relative_alt) as f64 / 1000.0);
+                // In f64: garbage (or a hostile peer) near i32::MIN/MAX must not overflow.
+                self.home_amsl = Some((g.alt as f64 - g.relative_alt as f64) / 1000.0);
             }
             m => {
                 if !self.telemetry.update(now_ns, m) {
@@ -341,7 +346,43 @@ impl Gateway {
             self.connected = true;
             out.info(format!("link to {} up", kind.name()));
             self.request_intervals();
+            self.take_up_a_flight(kind, hb, out);
         }
+    }
+
+    /// A gateway (re)started while the vehicle flies on our setpoints (the launcher restarted
+    /// it after a crash or kill -9): armed and in the mode our setpoints fly, it goes on
+    /// following the controller at once (Flying), so the setpoint stream resumes before the
+    /// autopilot's offboard timeout and the controller's landing is handed over as usual. No
+    /// arming, no take-off, no mode request.
+    fn take_up_a_flight(&mut self, kind: AutopilotKind, hb: &HEARTBEAT_DATA, out: &mut Output) {
+        let ours = match (kind, self.cfg.setpoint_type) {
+            (AutopilotKind::Px4, _) => WantedMode::Offboard,
+            (AutopilotKind::ArduCopter, SetpointType::Attitude) => WantedMode::GuidedNoGps,
+            (AutopilotKind::ArduCopter, SetpointType::Velocity) => WantedMode::Guided,
+        };
+        if self.phase == Phase::Idle && autopilot::is_armed(hb) && ours.is_shown_by(kind, hb.custom_mode) {
+            self.phase = Phase::Flying;
+            out.warn(format!("{} is armed and in {}: taking the flight up as it is (no arm, no take-off)", kind.name(), ours.name(kind)));
+        }
+    }
+
+    /// Until the autopilot is found: ask for its HEARTBEAT (MAV_CMD_REQUEST_MESSAGE, to the
+    /// configured system or all) instead of waiting up to a second for the next one. A
+    /// gateway restarted mid-flight then has its target before the autopilot's offboard
+    /// timeout (0.5 s) runs out.
+    fn request_heartbeat(&mut self, now_ns: u64, out: &mut Output) {
+        if self.target.is_some() || self.next_heartbeat_request_ns.is_some_and(|t| now_ns < t) {
+            return;
+        }
+        self.next_heartbeat_request_ns = Some(now_ns + HEARTBEAT_REQUEST_PERIOD_NS);
+        out.mav.push(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: self.cfg.target_system,
+            target_component: 0,
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: HEARTBEAT_DATA::ID as f32,
+            ..Default::default()
+        }));
     }
 
     fn request_intervals(&mut self) {
@@ -719,6 +760,7 @@ impl Gateway {
             let period = (1e9 / self.cfg.heartbeat_hz) as u64;
             self.next_heartbeat_ns = (self.next_heartbeat_ns + period).max(now_ns + period / 2);
         }
+        self.request_heartbeat(now_ns, out);
         if self.connected
             && self.last_hb_ns.is_some_and(|t| now_ns.saturating_sub(t) > self.cfg.link_timeout_ms * 1_000_000)
         {

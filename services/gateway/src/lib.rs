@@ -41,6 +41,9 @@
 //!   → wait for altitude → with attitude setpoints, wait for the stream then DO_SET_MODE
 //!   GUIDED_NOGPS; with velocity setpoints stay in GUIDED → Flying.
 //! * Start when already armed and airborne: straight to the stream wait and mode switch.
+//! * A gateway (re)started while the vehicle is armed in the mode our setpoints fly (OFFBOARD,
+//!   GUIDED(_NOGPS)), i.e. restarted mid-flight: Flying at once, following the controller; no
+//!   arming, no take-off, no mode request.
 //! * The mission altitude is `mission/plan`'s `altitude_m`, else `takeoff_altitude_m`.
 //! * The controller's ControlMode::Land (its descent on the goal, x-y held on VO): streamed as
 //!   any command; when the altitude is ≤ `land_handover_altitude_m` (0.3 m) or the controller
@@ -55,7 +58,9 @@
 //!   ϑ = 0) and ignores the controller until Resume (or Start) resumes following.
 //!
 //! # What is sent (and nothing else)
-//! * HEARTBEAT, always; COMMAND_LONG for the sequences above and the message intervals;
+//! * HEARTBEAT, always; COMMAND_LONG for the sequences above and the message intervals, and
+//!   MAV_CMD_REQUEST_MESSAGE(HEARTBEAT) every 200 ms until the autopilot is found (unacked:
+//!   its HEARTBEAT is the answer), so a restarted gateway finds it at once;
 //!   VISION_POSITION_ESTIMATE for every `vo/pose` that is not Lost (position NED and attitude,
 //!   `usec` the pose's monotonic stamp in µs), when `send_vision`.
 //! * Setpoints, at `setpoint_hz` (30 Hz; a new controller command also goes out at once), only:
@@ -99,6 +104,8 @@ pub mod telemetry;
 pub mod transport;
 pub mod watchdog;
 
+#[cfg(test)]
+mod fuzz_tests;
 #[cfg(test)]
 mod tests;
 

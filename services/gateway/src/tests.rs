@@ -74,6 +74,10 @@ impl Fake {
         for m in sent {
             let MavMessage::COMMAND_LONG(c) = m else { continue };
             self.commands.push(c.clone());
+            // REQUEST_MESSAGE(HEARTBEAT): the message, then the ACK (as PX4 and vnav-sim).
+            if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 == 0.0 {
+                r.push(self.heartbeat());
+            }
             let result = match self.refuse {
                 Some((cmd, res)) if cmd == c.command => res,
                 _ => MavResult::MAV_RESULT_ACCEPTED,
@@ -248,7 +252,7 @@ fn ardupilot_start_sequence_is_guided_arm_takeoff_then_guided_nogps() {
         .fake
         .commands
         .iter()
-        .filter(|c| c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+        .filter(|c| !matches!(c.command, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL | MavCmd::MAV_CMD_REQUEST_MESSAGE))
         .map(|c| (c.command, if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF { c.param7 } else { c.param2 }))
         .collect();
     assert_eq!(
@@ -512,4 +516,50 @@ fn the_commands_clock_sends_one_setpoint_per_command_and_none_between() {
     r.setpoints.clear();
     r.run(150, None, false);
     assert_eq!(r.setpoints.len(), 0);
+}
+
+#[test]
+fn a_gateway_restarted_mid_flight_asks_for_a_heartbeat_and_takes_the_flight_up() {
+    // The vehicle flies in OFFBOARD at 1.5 m; a fresh gateway comes up (killed and restarted).
+    let mut r = Rig::new(GatewayConfig::default(), MavAutopilot::MAV_AUTOPILOT_PX4);
+    (r.fake.armed, r.fake.altitude, r.fake.custom_mode) = (true, 1.5, 6 << 16);
+    // Before any HEARTBEAT: the gateway asks for one at once, and every 200 ms, not faster.
+    let request = |out: &Output| out.mav.iter().filter(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 == 0.0)).count();
+    let mut out = Output::default();
+    r.gw.tick(MS, &mut out);
+    assert_eq!(request(&out), 1, "{:?}", out.mav);
+    let mut out = Output::default();
+    r.gw.tick(150 * MS, &mut out);
+    assert_eq!(request(&out), 0);
+    r.gw.tick(202 * MS, &mut out);
+    assert_eq!(request(&out), 1);
+    // The autopilot answers with its HEARTBEAT: found, flying, taken up.
+    r.now = 210 * MS;
+    r.collect(out);
+    assert!(r.gw.connected());
+    r.run(300, Some(nav()), false);
+    let asked = |r: &Rig| r.fake.commands_of(MavCmd::MAV_CMD_REQUEST_MESSAGE).len();
+    assert_eq!(r.gw.phase(), Phase::Flying);
+    assert!(r.has_report(Level::Warn, "taking the flight up"), "{:?}", r.reports);
+    let asked_then = asked(&r);
+    r.run(1000, Some(nav()), false);
+    assert_eq!(asked(&r), asked_then, "no more requests once found");
+    // Following the controller, with nothing else asked of the autopilot.
+    assert!(!r.setpoints.is_empty());
+    for cmd in [MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavCmd::MAV_CMD_NAV_TAKEOFF, MavCmd::MAV_CMD_DO_SET_MODE] {
+        assert!(r.fake.commands_of(cmd).is_empty(), "{cmd:?} sent: {:?}", r.fake.commands);
+    }
+    // The controller's landing is handed over as in any flight.
+    r.fake.altitude = 0.25;
+    r.run(100, None, false);
+    let mut out = Output::default();
+    r.gw.on_command(r.now, &ControllerCommand { nav: Nav::default(), mode: ControlMode::Land, ..Default::default() }, &mut out);
+    r.collect(out);
+    r.run(50, None, false);
+    assert_eq!(r.fake.commands_of(MavCmd::MAV_CMD_NAV_LAND).len(), 1);
+
+    // On the ground, disarmed: a gateway that starts stays Idle.
+    let mut r = Rig::new(GatewayConfig::default(), MavAutopilot::MAV_AUTOPILOT_PX4);
+    r.run(500, None, false);
+    assert_eq!(r.gw.phase(), Phase::Idle);
 }

@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-pub use map::{Cell, CellIndex, MapError, MapMetadata, OccupancyGrid};
+pub use map::{Cell, CellIndex, MapError, MapMetadata, OccupancyGrid, validate_mission};
 pub use sa::{Acceptance, SaConfig, SaStats};
 
 use grid::{Problem, polyline_length};
@@ -110,15 +110,7 @@ pub fn plan(
 ) -> Result<Path, PlanError> {
     config.sa.validate().map_err(PlanError::Config)?;
     let t0 = Instant::now();
-    for (which, p) in [("start", start), ("goal", goal)] {
-        let Some(c) = map.world_to_cell([p[0], p[1]]) else {
-            return Err(PlanError::OutsideMap { which, x: p[0], y: p[1] });
-        };
-        let cell = map.cell(c).unwrap_or(Cell::Occupied);
-        if cell != Cell::Free {
-            return Err(PlanError::Blocked { which, x: p[0], y: p[1], cell });
-        }
-    }
+    map::validate_mission(map, Some([start[0], start[1]]), &[], Some([goal[0], goal[1]]))?;
     let problem = Problem::new(map, map.world_to_grid([start[0], start[1]]), map.world_to_grid([goal[0], goal[1]]));
     let unreachable = || PlanError::Unreachable { x: goal[0], y: goal[1] };
     let (poly, sa_stats) = match kind {

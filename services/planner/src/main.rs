@@ -234,6 +234,10 @@ impl Service {
         if targets.is_empty() {
             bail!("mission {}: a map but no goal or waypoints", m.mission_id);
         }
+        let (ne, last) = (|p: &[f64; 3]| [p[0], p[1]], targets.len() - 1);
+        let via: Vec<[f64; 2]> = targets[..last].iter().map(ne).collect();
+        vnav_planner::validate_mission(&map, Some(ne(&start)), &via, Some(ne(&targets[last])))
+            .with_context(|| format!("mission {}: map {}", m.mission_id, map_ref.yaml_path))?;
         let planner = Planner::new(map, self.planner_config())?;
         let previous = self.active.replace(Active {
             mission_id: m.mission_id,
@@ -280,9 +284,21 @@ fn main() -> Result<()> {
     tracing::info!("planner {} (safety {} m), pose from {:?}", kind_name(cfg.planner), cfg.safety_distance_m, cfg.pose_source);
     let source = cfg.pose_source;
     let mut svc = Service { cfg, active: None, pose: None, path_id: 0, seq: 0 };
+    // Restarted mid-flight: the controller flies the path already published. The mission
+    // (a state topic) comes again and is planned again to rebuild the state for replans,
+    // but not republished: a new path would start the flight over from its first waypoint.
+    let checkpoint = node.checkpoint_path("path");
+    let mut resumed = vnav_bus::checkpoint::load::<PlannerPath>(&checkpoint);
+    if let Some(p) = &resumed {
+        (svc.path_id, svc.seq) = (p.path_id, p.stamp.seq);
+        tracing::info!("restart {}: mission {} has path {} already", node.restarts(), p.mission_id, p.path_id);
+    }
     let publish = |p: PlannerPath, status: &mut vnav_bus::node::Status| -> Result<()> {
         tracing::info!("path {} ({}): {} waypoints, {:.2} m", p.path_id, p.planner, p.waypoints.len(), p.length_m);
         paths.publish(&p)?;
+        if let Err(e) = vnav_bus::checkpoint::save(&checkpoint, &p) {
+            tracing::warn!("checkpoint not written: {e:#}");
+        }
         status.last_error = None;
         Ok(())
     };
@@ -292,7 +308,12 @@ fn main() -> Result<()> {
                 if let Some(m) = missions.latest()?
                     && let Some(p) = svc.on_mission(&m)?
                 {
-                    publish(p, status)?;
+                    match resumed.take() {
+                        Some(r) if r.mission_id == m.mission_id => {
+                            tracing::info!("mission {} already planned (path {}): flying on with it", m.mission_id, r.path_id);
+                        }
+                        _ => publish(p, status)?,
+                    }
                 }
             }
             Event::Input(1) => {

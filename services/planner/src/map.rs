@@ -15,6 +15,8 @@ use std::path::{Path as FsPath, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::PlanError;
+
 /// What one cell of the grid is (Fig. 5.1: white, black, gray).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Cell {
@@ -264,6 +266,19 @@ impl OccupancyGrid {
         (c.0 < self.width && c.1 < self.height).then(|| self.base[c.1 * self.width + c.0])
     }
 
+    /// Whether a mission may start or end at `p` (north, east): inside the map and on a free
+    /// cell, the safety boundary of Sec. 5.1.1 applied (a point within the safety distance of
+    /// an obstacle is as unflyable as the obstacle). `which` names the point in the error.
+    pub fn check_point(&self, which: &'static str, p: [f64; 2]) -> Result<(), PlanError> {
+        let Some(c) = self.world_to_cell(p) else {
+            return Err(PlanError::OutsideMap { which, x: p[0], y: p[1] });
+        };
+        match self.cell(c).unwrap_or(Cell::Occupied) {
+            Cell::Free => Ok(()),
+            cell => Err(PlanError::Blocked { which, x: p[0], y: p[1], cell }),
+        }
+    }
+
     /// Only free cells may be flown through.
     #[inline]
     pub fn is_free(&self, ix: i64, iy: i64) -> bool {
@@ -453,6 +468,25 @@ impl OccupancyGrid {
 }
 
 /// Parse and validate the map YAML.
+/// Checks a mission against its map before anything flies: the start (when given; else the
+/// vehicle's position, which the caller passes if it knows it), every intermediate waypoint
+/// and the goal must be inside the map and on free cells (see
+/// [`OccupancyGrid::check_point`]). One function for every front end: `vnav fly`, the
+/// planner service and the ground station's mission control. Reachability is the planner's
+/// to find out (it needs a search). Points are (north, east).
+pub fn validate_mission(map: &OccupancyGrid, start: Option<[f64; 2]>, waypoints: &[[f64; 2]], goal: Option<[f64; 2]>) -> Result<(), PlanError> {
+    if let Some(s) = start {
+        map.check_point("start", s)?;
+    }
+    for w in waypoints {
+        map.check_point("waypoint", *w)?;
+    }
+    if let Some(g) = goal {
+        map.check_point("goal", g)?;
+    }
+    Ok(())
+}
+
 pub fn parse_yaml(yaml: &str) -> Result<MapMetadata, MapError> {
     let meta: MapMetadata = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml(e.to_string()))?;
     validate_metadata(&meta)?;
@@ -522,4 +556,38 @@ fn check_pgm_size(pgm: &[u8]) -> Result<(), MapError> {
         return Err(MapError::SizeMismatch { width, height, expected_bytes, actual_bytes });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod validation_tests {
+    use super::*;
+
+    /// 10 m × 6 m at 1 m, a block in the middle (north 4..6, east 2..4), 1 m safety distance.
+    fn hall() -> OccupancyGrid {
+        let rows = ["..........", "..........", "....##....", "....##....", "..........", ".........."];
+        OccupancyGrid::from_ascii(&rows.join("\n"), 1.0, 1.0).unwrap()
+    }
+
+    #[test]
+    fn a_mission_on_free_cells_passes() {
+        assert!(validate_mission(&hall(), Some([1.5, 0.5]), &[[8.5, 0.5]], Some([8.5, 5.5])).is_ok());
+        assert!(validate_mission(&hall(), None, &[], Some([0.5, 5.5])).is_ok());
+    }
+
+    #[test]
+    fn points_outside_the_map_or_on_obstacles_are_named() {
+        let m = hall();
+        let outside = validate_mission(&m, Some([-1.0, 2.0]), &[], Some([8.5, 5.5])).unwrap_err();
+        assert!(matches!(outside, PlanError::OutsideMap { which: "start", .. }), "{outside}");
+        assert!(outside.to_string().contains("start point (-1.00, 2.00) is outside the map"), "{outside}");
+        let far = validate_mission(&m, Some([1.5, 0.5]), &[], Some([10.5, 5.5])).unwrap_err();
+        assert!(matches!(far, PlanError::OutsideMap { which: "goal", .. }), "{far}");
+        let on_block = validate_mission(&m, Some([1.5, 0.5]), &[], Some([4.5, 2.5])).unwrap_err();
+        assert!(matches!(on_block, PlanError::Blocked { which: "goal", cell: Cell::Occupied, .. }), "{on_block}");
+        // Next to the block: inside the safety distance, as unflyable.
+        let near = validate_mission(&m, Some([1.5, 0.5]), &[[3.5, 2.5]], Some([8.5, 5.5])).unwrap_err();
+        assert!(matches!(near, PlanError::Blocked { which: "waypoint", cell: Cell::Safety, .. }), "{near}");
+        let nan = validate_mission(&m, Some([f64::NAN, 0.5]), &[], None).unwrap_err();
+        assert!(matches!(nan, PlanError::OutsideMap { .. }), "{nan}");
+    }
 }

@@ -372,7 +372,12 @@ fn main() -> Result<()> {
         Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port } => {
             // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
             let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
-            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle })?;
+            // One line for the operator (and the dashboard's log): what is wrong, with its context.
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle })
+                .unwrap_or_else(|e| {
+                    eprintln!("vnav fly: error: {e:#}");
+                    std::process::exit(1)
+                });
             if !s.success {
                 std::process::exit(2);
             }

@@ -31,7 +31,16 @@ fn main() -> Result<()> {
     let state = node.subscribe(&topics::VEHICLE_STATE)?;
     let poses = node.publisher(&topics::VO_POSE)?;
     tracing::info!("subscribed camera/down/frame and vehicle/state, publishing vo/pose");
-    let mut seq = 0u64;
+    // Restarted mid-flight (kill -9, a crash): resume from the last pose published, not the
+    // origin, and go on counting (consumers see one stream).
+    let checkpoint = node.checkpoint_path("pose");
+    let (mut seq, mut checkpoint_failed) = (0u64, false);
+    if let Some(last) = vnav_bus::checkpoint::load::<VoPose>(&checkpoint).filter(|p| p.status != MsgStatus::Lost) {
+        let a = last.attitude;
+        service.resume_from(last.position, vnav_vo::Euler::new(a.roll, a.pitch, a.yaw));
+        seq = last.stamp.seq;
+        tracing::info!("restart {}: resuming from the last pose {:?} (seq {seq})", node.restarts(), last.position);
+    }
     let mut gray = Mat::default();
     node.run(&[&frames, &state], None, |event, _status| {
         match event {
@@ -70,6 +79,12 @@ fn main() -> Result<()> {
                     processing_ms: t0.elapsed().as_secs_f64() * 1e3,
                 };
                 poses.publish(&msg)?;
+                if let Err(e) = vnav_bus::checkpoint::save(&checkpoint, &msg)
+                    && !checkpoint_failed
+                {
+                    checkpoint_failed = true; // said once: a restart would start from the origin
+                    tracing::warn!("checkpoint not written: {e:#}");
+                }
                 }
             }
             Event::Input(1) => {

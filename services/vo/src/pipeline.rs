@@ -451,6 +451,14 @@ impl VisualOdometry {
         Ok(())
     }
 
+    /// Forgets the references and holds `pose`: the next good frame initialises from it, as
+    /// after `Lost` (Eq. 3.17 with the held pose; measured altitude and, fused, the IMU
+    /// attitude when there are). A restarted service resumes this way from its last pose.
+    pub fn resume_from(&mut self, pose: VehiclePose) {
+        self.reset();
+        self.pose = Some(pose);
+    }
+
     /// Forgets everything: the next frame initialises at `(0, 0, −ζ)`.
     pub fn reset(&mut self) {
         self.reference = None;

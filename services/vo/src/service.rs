@@ -27,7 +27,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::euler::Euler;
-use crate::homography::altitude_from_range;
+use crate::homography::{VehiclePose, altitude_from_range};
 use crate::pipeline::{AuxMeasurements, Mode, VisualOdometry, VoConfig, VoEstimate};
 use crate::{CameraModel, GrayImage, VoError};
 
@@ -106,6 +106,8 @@ pub struct VoService {
     fuse: bool,
     min_altitude_m: f64,
     logged_sizes: Vec<(usize, usize)>,
+    /// A pose to resume from at the next frame (a restarted service).
+    resume: Option<VehiclePose>,
 }
 
 /// What `vehicle/state` tells the VO.
@@ -122,7 +124,7 @@ impl VoService {
         let fuse = config.fusion.enabled;
         // Fail now, not at the first frame, on a config the estimator refuses.
         let vo = VisualOdometry::new(config.clone(), calibration.clone())?;
-        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, min_altitude_m: 0.0, logged_sizes: Vec::new() })
+        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, min_altitude_m: 0.0, logged_sizes: Vec::new(), resume: None })
     }
 
     /// See [`ServiceConfig::min_altitude_m`].
@@ -147,6 +149,13 @@ impl VoService {
             AltitudeSource::Auto => sonar.or(valid(s.altitude_baro_m)),
         };
         self.aux.attitude = if self.fuse && a.roll.is_finite() && a.pitch.is_finite() && a.yaw.is_finite() { Some(a) } else { None };
+    }
+
+    /// Resume from a pose (NED position, attitude) instead of the origin: the next frame
+    /// initialises there (see [`VisualOdometry::resume_from`]). For a service restarted
+    /// mid-flight, with its last published pose.
+    pub fn resume_from(&mut self, position_ned: [f64; 3], attitude: Euler) {
+        self.resume = Some(VehiclePose::from_euler(position_ned.into(), &attitude));
     }
 
     pub fn aux(&self) -> &AuxMeasurements {
@@ -174,6 +183,9 @@ impl VoService {
                 ));
             }
             self.vo = Some(vo);
+        }
+        if let Some(p) = self.resume.take() {
+            self.vo.as_mut().unwrap().resume_from(p);
         }
         let mut est = self.vo.as_mut().unwrap().process(frame, stamp_ns, &self.aux)?;
         // Fused: a frame that fails the checks keeps the last pose (Algorithm 1), but the

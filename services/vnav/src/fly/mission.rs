@@ -117,6 +117,36 @@ impl MissionSpec {
     }
 }
 
+/// Checks what the operator gave before anything starts, so that bad input fails with one
+/// clear error and nothing flies: the map loads (a corrupt or missing map is refused), the
+/// mission fits it ([`vnav_planner::validate_mission`]: start, or where the scenario puts
+/// the vehicle, and goal inside the map and on free cells) and every service's config and
+/// camera calibration (a `calibration` key, as the VO and the obstacle detector have) reads
+/// and parses. Paths are relative to `root`. Returns the map, for the plot.
+pub fn preflight(mission: &MissionSpec, deploy: &DeployFile, root: &Path, vehicle_start: [f64; 3]) -> Result<Option<vnav_planner::OccupancyGrid>> {
+    let map = match &mission.map {
+        Some(m) => {
+            let path = root.join(m);
+            let grid = vnav_planner::OccupancyGrid::load(&path, 1.0).with_context(|| format!("map {}", path.display()))?;
+            let start = mission.start.unwrap_or([vehicle_start[0], vehicle_start[1]]);
+            vnav_planner::validate_mission(&grid, Some(start), &[], mission.goal)
+                .with_context(|| format!("mission {} does not fit its map {}", mission.name, path.display()))?;
+            Some(grid)
+        }
+        None => None,
+    };
+    for s in &deploy.services {
+        let Some(config) = &s.config else { continue };
+        let path = root.join(config);
+        let file: toml::Table = vnav_bus::config::load_toml(&path).with_context(|| format!("service {}", s.name))?;
+        let Some(calibration) = s.set.get("calibration").or(file.get("calibration")) else { continue };
+        let cal = root.join(calibration.as_str().with_context(|| format!("service {}: `calibration` must be a path", s.name))?);
+        let text = std::fs::read_to_string(&cal).with_context(|| format!("service {}: cannot read the calibration {}", s.name, cal.display()))?;
+        vnav_vo::camera::CameraModel::from_opencv_yaml(&text).with_context(|| format!("service {}: bad calibration {}", s.name, cal.display()))?;
+    }
+    Ok(map)
+}
+
 /// How the flight is clocked and what the controller flies on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FlyOptions {

@@ -66,10 +66,8 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
-    let map = match &map_path {
-        Some(p) => Some(vnav_planner::OccupancyGrid::load(p, 1.0).with_context(|| format!("map {}", p.display()))?),
-        None => None,
-    };
+    // Bad operator input stops here, before a service starts: nothing flies.
+    let map = mission::preflight(mission, &deploy, root, scenario.sim.start_position)?;
     let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     let mut deploy = deploy;
