@@ -247,7 +247,7 @@ fn bad_operator_input_is_refused_with_one_clear_line_and_nothing_flies() {
         "image: corrupt.pgm\nresolution: 1.0\norigin: [-2.5, -4.5, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
     );
     let m = s.mission("corrupt", Some(&corrupt), None, "start = [0.0, 0.0]\ngoal = [14.5, 2.0]");
-    refused(&s, &m, &["map", "corrupt.yaml", "PGM"]);
+    refused(&s, &m, &["map", "corrupt.yaml", "header says 20x14"]);
     // A map that is no YAML at all.
     let garbage = s.write("deploy/maps/garbage.yaml", "{{{ not: [yaml");
     refused(&s, &s.mission("garbage", Some(&garbage), None, "goal = [14.5, 2.0]"), &["garbage.yaml", "YAML"]);

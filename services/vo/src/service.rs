@@ -261,4 +261,41 @@ mod tests {
         let (_, again) = s.on_frame(&img, 2).unwrap();
         assert!(again.is_none());
     }
+
+    #[test]
+    fn a_resumed_service_initialises_at_the_pose_it_resumes_from() {
+        // A texture of 8-px blocks: corners everywhere.
+        let (w, h) = (320usize, 240usize);
+        let mut state = 0x2545_f491u32;
+        let blocks: Vec<u8> = (0..(w / 8) * (h / 8))
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                (state >> 24) as u8
+            })
+            .collect();
+        let px: Vec<u8> = (0..w * h).map(|i| blocks[(i / w / 8) * (w / 8) + (i % w) / 8]).collect();
+        let img = GrayImage::packed(&px, w, h).unwrap();
+        // The calibration is 640×480: the first frame rebuilds the estimator, the resume stays.
+        let cam = CameraModel { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 319.5, cy: 239.5, distortion: vec![] };
+        let level = StateSample { attitude: Euler::default(), altitude_sonar_m: Some(1.5), altitude_baro_m: None };
+        let first = |resume: bool| {
+            let mut s = VoService::new(VoConfig::seed(), cam.clone(), AltitudeSource::Auto).unwrap();
+            s.on_state(&level);
+            if resume {
+                s.resume_from([3.0, -2.0, -1.4], Euler::new(0.0, 0.0, 0.5));
+            }
+            s.on_frame(&img, 1).unwrap().0
+        };
+        let fresh = first(false);
+        assert_eq!(fresh.status, crate::pipeline::VoStatus::Ok);
+        assert!(fresh.position_ned[0].abs() < 1e-9 && fresh.position_ned[1].abs() < 1e-9, "{:?}", fresh.position_ned);
+        let resumed = first(true);
+        assert_eq!(resumed.status, crate::pipeline::VoStatus::Ok);
+        assert!((resumed.position_ned[0] - 3.0).abs() < 1e-9 && (resumed.position_ned[1] + 2.0).abs() < 1e-9, "{:?}", resumed.position_ned);
+        // The measured altitude wins over the held one; the heading is kept.
+        assert!((resumed.position_ned[2] + 1.5).abs() < 1e-9, "{:?}", resumed.position_ned);
+        assert!((resumed.attitude.yaw - 0.5).abs() < 1e-9, "{:?}", resumed.attitude);
+    }
 }
