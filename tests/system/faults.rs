@@ -121,7 +121,9 @@ fn each_service_killed_mid_mission_is_back_within_1_s_and_the_mission_completes(
     let mut w = Watch::new(&node);
 
     let tracking = |w: &Watch, since: usize, n: usize| w.log[since.min(w.log.len())..].iter().filter(|(_, c)| c.mode == ControlMode::Track).count() >= n;
-    assert!(w.until(&mut p, Duration::from_secs(300), |w, _| tracking(w, 0, 20)), "never tracking: {:#?}", tail(&mut p));
+    // Mid-mission: tracking, and 1 m along the first leg.
+    let along = |w: &Watch| w.vo.last().is_some_and(|(_, p)| p.position[0].hypot(p.position[1]) > 1.0);
+    assert!(w.until(&mut p, Duration::from_secs(300), |w, _| tracking(w, 0, 20) && along(w)), "never tracking: {:#?}", tail(&mut p));
 
     let mut back = Vec::new();
     for service in KILLED {
@@ -147,7 +149,8 @@ fn each_service_killed_mid_mission_is_back_within_1_s_and_the_mission_completes(
         if service == "vo" {
             // The restarted VO resumes from where the vehicle is, not from the origin.
             let last = w.vo[..poses_before].last().map(|x| x.1.position).unwrap();
-            let first = w.vo[poses_before..].iter().find(|x| x.1.stamp.seq < 5).map(|x| x.1.position).expect("poses of the restarted VO");
+            let beat = w.first_beat(service, new_pid).unwrap();
+            let first = w.vo[poses_before..].iter().find(|x| x.0 >= beat).map(|x| x.1.position).expect("poses of the restarted VO");
             let d = ((first[0] - last[0]).powi(2) + (first[1] - last[1]).powi(2)).sqrt();
             assert!(d < 0.3, "the restarted VO starts {d:.2} m from the last pose ({last:?} → {first:?})");
         }

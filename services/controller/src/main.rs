@@ -315,7 +315,8 @@ fn main() -> Result<()> {
                 }
             }
             Event::Input(2) => {
-                if let Some(p) = paths.latest()? {
+                // The path being flown, again (a restarted planner republishes it): nothing new.
+                if let Some(p) = paths.latest()?.filter(|p| flying != Some((p.mission_id, p.path_id))) {
                     let was = planned;
                     planned = (p.planner != "waypoints").then_some((p.mission_id, p.path_id));
                     replan = match (was, planned) {

@@ -285,8 +285,10 @@ fn main() -> Result<()> {
     let source = cfg.pose_source;
     let mut svc = Service { cfg, active: None, pose: None, path_id: 0, seq: 0 };
     // Restarted mid-flight: the controller flies the path already published. The mission
-    // (a state topic) comes again and is planned again to rebuild the state for replans,
-    // but not republished: a new path would start the flight over from its first waypoint.
+    // (a state topic) comes again and is planned again to rebuild the state for replans, but
+    // the path published is the one being flown, as it was (same id: the controller keeps
+    // flying it; a new one would start the flight over from its first waypoint). Published
+    // again so that the topic holds it for a controller that restarts later.
     let checkpoint = node.checkpoint_path("path");
     let mut resumed = vnav_bus::checkpoint::load::<PlannerPath>(&checkpoint);
     if let Some(p) = &resumed {
@@ -310,7 +312,8 @@ fn main() -> Result<()> {
                 {
                     match resumed.take() {
                         Some(r) if r.mission_id == m.mission_id => {
-                            tracing::info!("mission {} already planned (path {}): flying on with it", m.mission_id, r.path_id);
+                            tracing::info!("mission {} already planned: path {} again, as flown", m.mission_id, r.path_id);
+                            publish(r, status)?;
                         }
                         _ => publish(p, status)?,
                     }

@@ -204,8 +204,12 @@ fn watch(
         }
         while let Some(s) = state.recv()? {
             connected = s.link.connected;
-            armed = s.armed;
-            landed = s.landed;
+            // A gateway (re)started mid-flight reports "disarmed, landed" until it hears the
+            // autopilot: only a state from the link counts.
+            if connected {
+                armed = s.armed;
+                landed = s.landed;
+            }
         }
         match phase {
             Phase::WaitReady => {
