@@ -286,14 +286,15 @@ fn main() -> Result<()> {
     let mut svc = Service { cfg, active: None, pose: None, path_id: 0, seq: 0 };
     // Restarted mid-flight: the controller flies the path already published. The mission
     // (a state topic) comes again and is planned again to rebuild the state for replans, but
-    // the path published is the one being flown, as it was (same id: the controller keeps
-    // flying it; a new one would start the flight over from its first waypoint). Published
-    // again so that the topic holds it for a controller that restarts later.
+    // not published: the path published is the one being flown, as it was, at once (same id:
+    // the controller keeps flying it; a new one would start the flight over from its first
+    // waypoint), so that the topic holds it for a controller that restarts later.
     let checkpoint = node.checkpoint_path("path");
     let mut resumed = vnav_bus::checkpoint::load::<PlannerPath>(&checkpoint);
     if let Some(p) = &resumed {
         (svc.path_id, svc.seq) = (p.path_id, p.stamp.seq);
-        tracing::info!("restart {}: mission {} has path {} already", node.restarts(), p.mission_id, p.path_id);
+        tracing::info!("restart {}: mission {}: path {} again, as flown", node.restarts(), p.mission_id, p.path_id);
+        paths.publish(p)?;
     }
     let publish = |p: PlannerPath, status: &mut vnav_bus::node::Status| -> Result<()> {
         tracing::info!("path {} ({}): {} waypoints, {:.2} m", p.path_id, p.planner, p.waypoints.len(), p.length_m);
@@ -312,8 +313,7 @@ fn main() -> Result<()> {
                 {
                     match resumed.take() {
                         Some(r) if r.mission_id == m.mission_id => {
-                            tracing::info!("mission {} already planned: path {} again, as flown", m.mission_id, r.path_id);
-                            publish(r, status)?;
+                            tracing::info!("mission {}: flying on with path {}", m.mission_id, r.path_id);
                         }
                         _ => publish(p, status)?,
                     }

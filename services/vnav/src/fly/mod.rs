@@ -150,6 +150,7 @@ fn watch(
     let mut mode = ControlMode::Hover;
     let mut waypoint = 0u32;
     let mut last_print = Instant::now();
+    let mut last_connections = Instant::now();
     let mut landed_since: Option<Instant> = None;
     // Exposure stamps of recent poses by seq, for the latency exposure → command (real time
     // only: lock-step stamps are simulated time).
@@ -265,6 +266,12 @@ fn watch(
                     return Ok((log, false));
                 }
             }
+        }
+        // The mission is a state topic: its last sample goes to late joiners (a planner or a
+        // gateway restarted mid-flight) only while this publisher serves its connections.
+        if last_connections.elapsed() > Duration::from_millis(100) {
+            last_connections = Instant::now();
+            plan_pub.raw().update_connections();
         }
         if last_print.elapsed() > Duration::from_secs(5) {
             last_print = Instant::now();
