@@ -27,7 +27,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::euler::Euler;
-use crate::homography::altitude_from_range;
+use crate::homography::{VehiclePose, altitude_from_range};
 use crate::pipeline::{AuxMeasurements, Mode, VisualOdometry, VoConfig, VoEstimate};
 use crate::{CameraModel, GrayImage, VoError};
 
@@ -106,6 +106,8 @@ pub struct VoService {
     fuse: bool,
     min_altitude_m: f64,
     logged_sizes: Vec<(usize, usize)>,
+    /// A pose to resume from at the next frame (a restarted service).
+    resume: Option<VehiclePose>,
 }
 
 /// What `vehicle/state` tells the VO.
@@ -122,7 +124,7 @@ impl VoService {
         let fuse = config.fusion.enabled;
         // Fail now, not at the first frame, on a config the estimator refuses.
         let vo = VisualOdometry::new(config.clone(), calibration.clone())?;
-        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, min_altitude_m: 0.0, logged_sizes: Vec::new() })
+        Ok(Self { config, calibration, altitude_source, vo: Some(vo), aux: AuxMeasurements::default(), fuse, min_altitude_m: 0.0, logged_sizes: Vec::new(), resume: None })
     }
 
     /// See [`ServiceConfig::min_altitude_m`].
@@ -147,6 +149,13 @@ impl VoService {
             AltitudeSource::Auto => sonar.or(valid(s.altitude_baro_m)),
         };
         self.aux.attitude = if self.fuse && a.roll.is_finite() && a.pitch.is_finite() && a.yaw.is_finite() { Some(a) } else { None };
+    }
+
+    /// Resume from a pose (NED position, attitude) instead of the origin: the next frame
+    /// initialises there (see [`VisualOdometry::resume_from`]). For a service restarted
+    /// mid-flight, with its last published pose.
+    pub fn resume_from(&mut self, position_ned: [f64; 3], attitude: Euler) {
+        self.resume = Some(VehiclePose::from_euler(position_ned.into(), &attitude));
     }
 
     pub fn aux(&self) -> &AuxMeasurements {
@@ -174,6 +183,9 @@ impl VoService {
                 ));
             }
             self.vo = Some(vo);
+        }
+        if let Some(p) = self.resume.take() {
+            self.vo.as_mut().unwrap().resume_from(p);
         }
         // The keyframe's detection waits for `finish`, after the pose has gone out.
         let mut est = self.vo.as_mut().unwrap().process_deferring(frame, stamp_ns, &self.aux)?;
@@ -258,5 +270,42 @@ mod tests {
         assert!(note.contains("fx 300.00 fy 305.00 cx 159.50 cy 119.50"), "{note}");
         let (_, again) = s.on_frame(&img, 2).unwrap();
         assert!(again.is_none());
+    }
+
+    #[test]
+    fn a_resumed_service_initialises_at_the_pose_it_resumes_from() {
+        // A texture of 8-px blocks: corners everywhere.
+        let (w, h) = (320usize, 240usize);
+        let mut state = 0x2545_f491u32;
+        let blocks: Vec<u8> = (0..(w / 8) * (h / 8))
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                (state >> 24) as u8
+            })
+            .collect();
+        let px: Vec<u8> = (0..w * h).map(|i| blocks[(i / w / 8) * (w / 8) + (i % w) / 8]).collect();
+        let img = GrayImage::packed(&px, w, h).unwrap();
+        // The calibration is 640×480: the first frame rebuilds the estimator, the resume stays.
+        let cam = CameraModel { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 319.5, cy: 239.5, distortion: vec![] };
+        let level = StateSample { attitude: Euler::default(), altitude_sonar_m: Some(1.5), altitude_baro_m: None };
+        let first = |resume: bool| {
+            let mut s = VoService::new(VoConfig::seed(), cam.clone(), AltitudeSource::Auto).unwrap();
+            s.on_state(&level);
+            if resume {
+                s.resume_from([3.0, -2.0, -1.4], Euler::new(0.0, 0.0, 0.5));
+            }
+            s.on_frame(&img, 1).unwrap().0
+        };
+        let fresh = first(false);
+        assert_eq!(fresh.status, crate::pipeline::VoStatus::Ok);
+        assert!(fresh.position_ned[0].abs() < 1e-9 && fresh.position_ned[1].abs() < 1e-9, "{:?}", fresh.position_ned);
+        let resumed = first(true);
+        assert_eq!(resumed.status, crate::pipeline::VoStatus::Ok);
+        assert!((resumed.position_ned[0] - 3.0).abs() < 1e-9 && (resumed.position_ned[1] + 2.0).abs() < 1e-9, "{:?}", resumed.position_ned);
+        // The measured altitude wins over the held one; the heading is kept.
+        assert!((resumed.position_ned[2] + 1.5).abs() < 1e-9, "{:?}", resumed.position_ned);
+        assert!((resumed.attitude.yaw - 0.5).abs() < 1e-9, "{:?}", resumed.attitude);
     }
 }

@@ -73,10 +73,8 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
-    let map = match &map_path {
-        Some(p) => Some(vnav_planner::OccupancyGrid::load(p, 1.0).with_context(|| format!("map {}", p.display()))?),
-        None => None,
-    };
+    // Bad operator input stops here, before a service starts: nothing flies.
+    let map = mission::preflight(mission, &deploy, root, scenario.sim.start_position)?;
     let mut deploy = deploy;
     if let Some(v) = &o.vehicle {
         deploy.deploy.vehicle = v.clone();
@@ -160,6 +158,7 @@ fn watch(
     let mut mode = ControlMode::Hover;
     let mut waypoint = 0u32;
     let mut last_print = Instant::now();
+    let mut last_connections = Instant::now();
     let mut landed_since: Option<Instant> = None;
     let timeout = Duration::from_secs_f64(mission.timeout_s);
     loop {
@@ -199,8 +198,12 @@ fn watch(
         }
         while let Some(s) = state.recv()? {
             connected = s.link.connected;
-            armed = s.armed;
-            landed = s.landed;
+            // A gateway (re)started mid-flight reports "disarmed, landed" until it hears the
+            // autopilot: only a state from the link counts.
+            if connected {
+                armed = s.armed;
+                landed = s.landed;
+            }
         }
         match phase {
             Phase::WaitReady => {
@@ -258,6 +261,12 @@ fn watch(
                     return Ok((log, false));
                 }
             }
+        }
+        // The mission is a state topic: its last sample goes to late joiners (a planner or a
+        // gateway restarted mid-flight) only while this publisher serves its connections.
+        if last_connections.elapsed() > Duration::from_millis(100) {
+            last_connections = Instant::now();
+            plan_pub.raw().update_connections();
         }
         if last_print.elapsed() > Duration::from_secs(5) {
             last_print = Instant::now();
