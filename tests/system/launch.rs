@@ -4,38 +4,51 @@ use std::time::Duration;
 
 use vnav_tests::{Proc, bin, cmd, unique_vehicle};
 
+/// Writes a deploy file for vehicle `v` with `services` (TOML `[[service]]` tables; `{peer}`
+/// stands for the vnav-testpeer binary) and starts `vnav launch` on it.
+fn launch(tag: &str, v: &str, services: &str, for_s: u32) -> Proc {
+    let dir = std::env::temp_dir().join(format!("vnav-launch-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("deploy")).unwrap();
+    let deploy = dir.join("deploy/test.toml");
+    let body = format!("[deploy]\nname = \"{tag}\"\nvehicle = \"{v}\"\n{}", services.replace("{peer}", &bin("vnav-testpeer").display().to_string()));
+    std::fs::write(&deploy, body).unwrap();
+    let mut c = cmd("vnav", v);
+    c.arg("launch").arg(&deploy).args(["--for", &for_s.to_string()]);
+    Proc::spawn(c, "launch")
+}
+
+/// The pid of `service` from the launcher's log.
+fn service_pid(launch: &mut Proc, service: &str) -> i32 {
+    let prefix = format!("launch: started {service} (pid ");
+    (0..200)
+        .find_map(|_| {
+            std::thread::sleep(Duration::from_millis(50));
+            launch.stderr().iter().find_map(|l| l.strip_prefix(prefix.as_str()).and_then(|r| r.trim_end_matches(')').parse::<i32>().ok()))
+        })
+        .unwrap_or_else(|| panic!("launcher did not log the pid of {service}"))
+}
+
 #[test]
 fn launcher_restarts_a_killed_service_and_logs_it() {
     let v = unique_vehicle("la");
-    let dir = std::env::temp_dir().join(format!("vnav-launch-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("deploy")).unwrap();
-    let deploy = dir.join("deploy/test.toml");
-    std::fs::write(
-        &deploy,
-        format!(
-            r#"
-            [deploy]
-            name = "restart-test"
-            vehicle = "{v}"
-            [[service]]
-            name = "poser"
-            command = "{}"
-            args = ["pub-pose", "0", "50"]
-            restart = "on-failure"
-            restart_delay_ms = 100
-            max_restarts = 3
-            [[service]]
-            name = "oneshot"
-            command = "/bin/true"
-            restart = "on-failure"
-            "#,
-            bin("vnav-testpeer").display()
-        ),
-    )
-    .unwrap();
-    let mut c = cmd("vnav", &v);
-    c.arg("launch").arg(&deploy).args(["--for", "20"]);
-    let mut launch = Proc::spawn(c, "launch");
+    let mut launch = launch(
+        "restart",
+        &v,
+        r#"
+        [[service]]
+        name = "poser"
+        command = "{peer}"
+        args = ["pub-pose", "0", "50"]
+        restart = "on-failure"
+        restart_delay_ms = 100
+        max_restarts = 3
+        [[service]]
+        name = "oneshot"
+        command = "/bin/true"
+        restart = "on-failure"
+        "#,
+        20,
+    );
 
     let mut s = cmd("vnav-testpeer", &v);
     s.args(["sub-pose", "0"]);
@@ -43,13 +56,8 @@ fn launcher_restarts_a_killed_service_and_logs_it() {
     sub.expect_ready();
     assert!(sub.wait_for(Duration::from_secs(10), |l| l.starts_with("pose ")).is_some(), "launched service publishes nothing");
 
-    // Find the service's pid from the launcher's log and kill it with SIGKILL.
-    let pid = (0..100)
-        .find_map(|_| {
-            std::thread::sleep(Duration::from_millis(50));
-            launch.stderr().iter().find_map(|l| l.strip_prefix("launch: started poser (pid ").and_then(|r| r.trim_end_matches(')').parse::<i32>().ok()))
-        })
-        .expect("launcher did not log the service's pid");
+    // Kill the service with SIGKILL.
+    let pid = service_pid(&mut launch, "poser");
     unsafe { libc::kill(pid, libc::SIGKILL) };
     // The restarted instance starts its numbering from 0 again.
     let (_, took) = sub
@@ -65,7 +73,7 @@ fn launcher_restarts_a_killed_service_and_logs_it() {
     launch.terminate();
 }
 
-/// The `nice` field of a service (4th-from-19th field of /proc/PID/stat), or None if gone.
+/// The nice value of a process (field 19 of /proc/PID/stat), or None if it is gone.
 fn nice_of(pid: i32) -> Option<i64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // After the parenthesised command name: state is field 3, nice field 19.
@@ -76,35 +84,19 @@ fn nice_of(pid: i32) -> Option<i64> {
 #[test]
 fn services_run_at_their_priority_and_die_with_a_killed_launcher() {
     let v = unique_vehicle("ln");
-    let dir = std::env::temp_dir().join(format!("vnav-launch-nice-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("deploy")).unwrap();
-    let deploy = dir.join("deploy/test.toml");
-    std::fs::write(
-        &deploy,
-        format!(
-            r#"
-            [deploy]
-            name = "nice-test"
-            vehicle = "{v}"
-            [[service]]
-            name = "poser"
-            command = "{}"
-            args = ["pub-pose", "0", "50"]
-            nice = 7
-            "#,
-            bin("vnav-testpeer").display()
-        ),
-    )
-    .unwrap();
-    let mut c = cmd("vnav", &v);
-    c.arg("launch").arg(&deploy).args(["--for", "30"]);
-    let mut launch = Proc::spawn(c, "launch");
-    let pid = (0..200)
-        .find_map(|_| {
-            std::thread::sleep(Duration::from_millis(50));
-            launch.stderr().iter().find_map(|l| l.strip_prefix("launch: started poser (pid ").and_then(|r| r.trim_end_matches(')').parse::<i32>().ok()))
-        })
-        .expect("launcher did not log the service's pid");
+    let mut launch = launch(
+        "nice",
+        &v,
+        r#"
+        [[service]]
+        name = "poser"
+        command = "{peer}"
+        args = ["pub-pose", "0", "50"]
+        nice = 7
+        "#,
+        30,
+    );
+    let pid = service_pid(&mut launch, "poser");
     assert_eq!(nice_of(pid), Some(7), "the service does not run at nice 7");
     // kill -9 of the launcher: no orphan goes on running.
     launch.kill9();
