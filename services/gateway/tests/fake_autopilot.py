@@ -153,6 +153,11 @@ class Autopilot:
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
             self.commands.append("INTERVAL")
             return self.ack(cmd, R.MAV_RESULT_ACCEPTED)
+        if cmd == R.MAV_CMD_REQUEST_MESSAGE and int(c.param1) == R.MAVLINK_MSG_ID_HEARTBEAT:
+            # A gateway that starts looks for its autopilot: answered as PX4 and ArduPilot do.
+            self.commands.append("REQUEST_HEARTBEAT")
+            self.ack(cmd, R.MAV_RESULT_ACCEPTED)
+            return self.send_heartbeat()
         if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
             self.commands.append("ARM" if c.param1 == 1 else "DISARM")
             if self.refuse_arm:
@@ -268,7 +273,9 @@ def main():
         check(getattr(ap, "signed_seen", 0) == len(ap.gateway_heartbeats) > 0,
               "every gateway heartbeat was signed (%d)" % getattr(ap, "signed_seen", 0))
     check(ap.garbage_sent, "garbage and a corrupted frame sent to the gateway")
-    seq = [c for c in ap.commands if c != "INTERVAL"]
+    seq = [c for c in ap.commands if c not in ("INTERVAL", "REQUEST_HEARTBEAT")]
+    # Asked for until found (every 200 ms), then never again.
+    check(ap.commands.count("REQUEST_HEARTBEAT") <= 3, "heartbeat requested %d times" % ap.commands.count("REQUEST_HEARTBEAT"))
     check(ap.commands.count("INTERVAL") >= 6, "message intervals requested (%d)" % ap.commands.count("INTERVAL"))
 
     rate = 0.0
