@@ -26,7 +26,8 @@ use vnav_schemas::{
 /// Setpoints must have streamed this long before OFFBOARD / GUIDED_NOGPS is requested (PX4
 /// refuses OFFBOARD without a stream; 0.5 s is > 2 Hz × its 1 s check with margin).
 const STREAM_BEFORE_MODE_NS: u64 = 500_000_000;
-/// A new controller command goes out at once unless a setpoint left less than this ago.
+/// A new controller command goes out at once unless another command's setpoint left less
+/// than this ago (a burst: its newest goes out with the stream's next slot).
 const MIN_SETPOINT_GAP_NS: u64 = 5_000_000;
 /// How often a HEARTBEAT is asked for until the autopilot is found.
 const HEARTBEAT_REQUEST_PERIOD_NS: u64 = 200_000_000;

@@ -557,11 +557,16 @@ impl VisualOdometry {
         let Some(p) = self.pending.take() else { return Ok(false) };
         let img = GrayImage { data: &p.data, width: p.width, height: p.height, stride: p.width };
         let features = detect_describe(&mut self.detector, &self.freak, &p.mat, &img)?;
-        let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-        self.reference = Some(Reference { features, h_world: p.h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
-        self.previous = None;
+        self.set_keyframe(features, p.h_world);
         self.key_pyramid = p.pyramid;
         Ok(true)
+    }
+
+    /// Makes `features` (with ʳH_w `h_world`) the reference, its strongest keypoints the tracks.
+    fn set_keyframe(&mut self, features: Features, h_world: Matrix3<f64>) {
+        let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
+        self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
+        self.previous = None;
     }
 
     fn process_frame(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, defer: bool) -> Result<VoEstimate, VoError> {
@@ -648,9 +653,7 @@ impl VisualOdometry {
                 return Ok(Err(DegradeReason::TooFewFeatures));
             }
             let h_world = world_to_frame_homography(&self.k, &self.config.mounting, &pose);
-            let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
-            self.previous = None;
+            self.set_keyframe(features, h_world);
             self.key_pyramid = pyramid;
             self.step_motion = Matrix3::identity();
             self.pose = Some(pose);
@@ -800,9 +803,7 @@ impl VisualOdometry {
                     Some(f) => f,
                     None => detect_describe(&mut self.detector, &self.freak, mat, img)?,
                 };
-                let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-                self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
-                self.previous = None;
+                self.set_keyframe(features, h_world);
                 new_reference = true;
             } else if let Some(f) = cur_features.take() {
                 self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
