@@ -194,7 +194,14 @@ pub struct Controller {
     /// Tilt clamp and attitude slew of the current step: the general ones,
     /// or the avoidance ones while braking / side-stepping.
     tilt_now: (f64, f64),
+    /// A path replanned round an obstacle just seen: braking to a stop first
+    /// (seconds braked so far).
+    brake_first: Option<f64>,
 }
+
+/// The longest brake before a replanned path (s): 2 m/s takes 0.5 s at the
+/// avoidance's tilt.
+const BRAKE_MAX_S: f64 = 1.0;
 
 /// Heading-frame (forward, right) of an NED horizontal vector.
 fn heading_frame(v: [f64; 3], yaw: f64) -> [f64; 2] {
@@ -229,6 +236,7 @@ impl Controller {
             last: Nav::default(),
             landed: false,
             tilt_now: (cfg.max_tilt, cfg.slew.attitude_rad_s),
+            brake_first: None,
             vel_loop: CascadedPid::new(CascadeConfig {
                 max_tilt: cfg.avoidance.max_tilt_rad,
                 velocity: cfg.avoidance.velocity,
@@ -245,14 +253,27 @@ impl Controller {
     /// A new path (`planner/path`): tracking restarts at its first waypoint.
     pub fn set_path(&mut self, waypoints: Vec<Waypoint>) {
         self.avoid.cancel();
+        self.brake_first = None;
         self.landed = false;
         self.follower = (!waypoints.is_empty())
             .then(|| WaypointFollower::new(waypoints, self.cfg.tolerance, self.cfg.settle_speed));
     }
 
+    /// A path replanned round an obstacle the UAV is still flying towards
+    /// (the planner's answer to a detection, Sec. 5.4): brake to a stop with
+    /// the avoidance's hard limits first, then track it from waypoint 0.
+    /// Tracking at once would fly the new path's first leg with the tracking
+    /// gains from the approach speed, and the fuzzy position loop (Tables
+    /// 5.6-5.7) takes ~0.5 m to take out 0.6 m/s: towards the obstacle.
+    pub fn set_path_after_stop(&mut self, waypoints: Vec<Waypoint>) {
+        self.set_path(waypoints);
+        self.brake_first = self.follower.is_some().then_some(0.0);
+    }
+
     /// Drop the path and hold position (mission pause).
     pub fn clear_path(&mut self) {
         self.avoid.cancel();
+        self.brake_first = None;
         self.follower = None;
         self.hover_point = None;
     }
@@ -287,6 +308,24 @@ impl Controller {
         // sideways motion too would leave the UAV parked in front of the
         // obstacle, still drifting towards it.
         let tracking = self.follower.as_ref().is_some_and(|f| !f.is_landing());
+        if let Some(elapsed) = self.brake_first.as_mut() {
+            *elapsed += dt;
+            let speed = pose.velocity[0].hypot(pose.velocity[1]);
+            // Until stopped, or for at most BRAKE_MAX_S: braking holds a velocity, not a
+            // position, so a noisy speed estimate that never reads "stopped" must not
+            // leave the UAV drifting in front of the obstacle.
+            if tracking && speed > self.cfg.settle_speed && *elapsed < BRAKE_MAX_S {
+                // The stiff velocity loop, not the fuzzy stability tables: all the tilt
+                // the avoidance may use, to stop where the detection was made.
+                self.tilt_now = (self.cfg.avoidance.max_tilt_rad, self.cfg.avoidance.slew_attitude_rad_s);
+                let (roll, pitch) = self.vel_loop.attitude_for_velocity([0.0, 0.0], vel, dt);
+                let e = self.follower.as_ref().map(|f| waypoint::raw_error(&f.waypoints()[f.current_index()], &fpose));
+                let climb_rate = e.map_or(0.0, |e| self.fuzzy.altitude.infer(&[e.z]).unwrap_or(0.0));
+                return self.finish(Nav { roll, pitch, yaw_rate: 0.0, climb_rate }, Mode::Avoid, self.index(), None, dt);
+            }
+            self.brake_first = None;
+            self.vel_loop.reset();
+        }
         if tracking && obstacle.detected {
             if self.avoid.active().is_some() {
                 self.avoid.refine(&obstacle, pose.position);

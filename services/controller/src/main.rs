@@ -37,7 +37,8 @@
 //!   (Algorithms 7-8) only sees the image and could dodge into a mapped obstacle. So a
 //!   detection brakes and holds (the zero-velocity hold of "very close") for up to
 //!   `replan_wait_ms` of data time; a replanned path (same mission, new path id) then starts
-//!   at once, and detections are left to the planner for `replan_grace_ms` while that path
+//!   as soon as the UAV has braked to a stop (`Controller::set_path_after_stop`), and
+//!   detections are left to the planner for `replan_grace_ms` while that path
 //!   goes round. No replan within the wait (the obstacle was already on the map, or the
 //!   planner found no way round): Algorithms 7-8 as on a waypoint list.
 //! - **mission/command**: Pause holds position (the remaining waypoints are
@@ -319,11 +320,11 @@ fn main() -> Result<()> {
                 if let Some(p) = paths.latest()?.filter(|p| flying != Some((p.mission_id, p.path_id))) {
                     let was = planned;
                     planned = (p.planner != "waypoints").then_some((p.mission_id, p.path_id));
-                    replan = match (was, planned) {
-                        (Some((m, id)), Some((m2, id2))) if m == m2 && id != id2 => {
-                            Replan::Grace { until: data_time(&poses, now) + cfg.replan_grace_ms * 1_000_000 }
-                        }
-                        _ => Replan::Idle,
+                    let replanned = matches!((was, planned), (Some((m, id)), Some((m2, id2))) if m == m2 && id != id2);
+                    replan = if replanned {
+                        Replan::Grace { until: data_time(&poses, now) + cfg.replan_grace_ms * 1_000_000 }
+                    } else {
+                        Replan::Idle
                     };
                     tracing::info!("path {} ({}): {} waypoints", p.path_id, p.planner, p.waypoints.len());
                     let wp = |w: &vnav_schemas::Waypoint| Waypoint { x: w.x, y: w.y, z: w.z, psi: w.yaw };
@@ -335,7 +336,11 @@ fn main() -> Result<()> {
                     flying = Some((p.mission_id, p.path_id));
                     saved = None;
                     paused = None;
-                    ctl.set_path(wps);
+                    if replanned {
+                        ctl.set_path_after_stop(wps);
+                    } else {
+                        ctl.set_path(wps);
+                    }
                 }
             }
             Event::Input(3) => {

@@ -270,6 +270,41 @@ fn very_close_during_a_side_step_keeps_stepping_sideways() {
 }
 
 #[test]
+fn a_path_replanned_round_an_obstacle_starts_after_a_hard_stop() {
+    // Flying north at 0.6 m/s when the planner's path round an obstacle 1 m
+    // ahead arrives: it starts at the pose of the replan and goes east. How far
+    // north the UAV gets past the replan point is how close it comes to the
+    // obstacle.
+    let overshoot = |after_stop: bool| {
+        let mut c = Controller::new(config(ControllerKind::Fuzzy)).unwrap();
+        let path = vec![wp(0.0, 0.0, -1.5, 0.0), wp(0.0, 3.0, -1.5, 1.57)];
+        if after_stop { c.set_path_after_stop(path) } else { c.set_path(path) }
+        let mut plant = Plant::at([0.0, 0.0, -1.5], 0.0);
+        plant.v = [0.6, 0.0, 0.0];
+        let (mut north, mut modes, mut stopped_at) = (0.0f64, Vec::new(), None);
+        for _ in 0..400 {
+            let cmd = c.step(&ControllerInputs { pose: Some(plant.pose()), obstacle: None, dt: 0.02 });
+            modes.push(cmd.mode);
+            plant.step(&cmd.nav, 0.02);
+            north = north.max(plant.p[0]);
+            if stopped_at.is_none() && cmd.mode == Mode::Track {
+                stopped_at = Some(plant.p[0]);
+            }
+        }
+        (north, modes, plant, stopped_at)
+    };
+    let (braked, modes, plant, stop) = overshoot(true);
+    let (tracked, _, _, _) = overshoot(false);
+    let stop = stop.expect("tracking after the stop");
+    eprintln!("past the replan point: stopped {stop:.2} m, at most {braked:.2} m braking first; {tracked:.2} m tracking at once");
+    assert!(stop < 0.1 && braked < 0.7 * tracked, "{stop} {braked} vs {tracked}");
+    // It brakes (Avoid), then tracks the new path, and gets along it.
+    assert_eq!(modes[0], Mode::Avoid);
+    assert!(modes.iter().skip_while(|m| **m == Mode::Avoid).all(|m| *m == Mode::Track), "{modes:?}");
+    assert!(plant.p[1] > 2.0, "went along the new path: {:?}", plant.p);
+}
+
+#[test]
 fn bad_dt_and_nan_pose_do_not_panic() {
     let mut c = Controller::new(config(ControllerKind::Pid)).unwrap();
     c.set_path(vec![wp(1.0, 0.0, -1.0, 0.0)]);

@@ -41,6 +41,12 @@ pub struct Options {
     pub latency_flights: usize,
     /// Lock-step missions flown at the same time.
     pub jobs: usize,
+    /// Fly only these mission indices (the missions are drawn as for the full run, so
+    /// `--seed 7 --only 29` flies mission 29 of `--seed 7` again).
+    pub only: Vec<usize>,
+    /// Keep every mission's flight record (flight.csv, flight.svg, summary.json,
+    /// scenario) under this directory instead of a temporary one.
+    pub keep: Option<PathBuf>,
 }
 
 const PHOTOS: [&str; 3] = ["astronaut.png", "chelsea.png", "coffee.png"];
@@ -153,7 +159,7 @@ pub fn run(o: &Options) -> Result<Value> {
     if !hall.is_file() {
         bail!("run `vnav bench mission` from the repository root (no {})", hall.display());
     }
-    let work = std::env::temp_dir().join(format!("vnav-bench-mission-{}", std::process::id()));
+    let work = o.keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("vnav-bench-mission-{}", std::process::id())));
     std::fs::create_dir_all(&work)?;
     let base_mission = MissionSpec::load(&hall)?;
 
@@ -172,6 +178,9 @@ pub fn run(o: &Options) -> Result<Value> {
     let mut todo = Vec::new();
     for i in 0..o.missions {
         let (goal, scenario, unmapped) = randomise(&mut rng, &base, &map, i, o.seed)?;
+        if !o.only.is_empty() && !o.only.contains(&i) {
+            continue;
+        }
         let scenario_path = work.join(format!("scenario-{i}.toml"));
         std::fs::write(&scenario_path, toml::to_string(&scenario)?)?;
         let mut m = base_mission.clone();
@@ -180,6 +189,7 @@ pub fn run(o: &Options) -> Result<Value> {
         m.goal = Some(goal);
         todo.push((i, m, unmapped));
     }
+    let planned = todo.len();
     // SIGINT/SIGTERM stop the whole run (each flight also stops on them).
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
@@ -187,7 +197,7 @@ pub fn run(o: &Options) -> Result<Value> {
     let queue = std::sync::Mutex::new(todo.into_iter());
     let flown = std::sync::Mutex::new(Vec::<Flown>::new());
     let write_json = |flown: &[Flown]| -> Result<Value> {
-        let v = figures(o, &latencies, flown);
+        let v = figures(planned, &latencies, flown);
         if let Some(p) = &o.json {
             std::fs::write(p, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", p.display()))?;
         }
@@ -216,7 +226,7 @@ pub fn run(o: &Options) -> Result<Value> {
                     };
                     let mut all = flown.lock().unwrap();
                     all.push(Flown { index: i, summary, error, unmapped });
-                    eprintln!("bench mission {i} ({} of {} done): {line}", all.len(), o.missions);
+                    eprintln!("bench mission {i} ({} of {} done): {line}", all.len(), planned);
                     if let Err(e) = write_json(&all) {
                         eprintln!("bench mission: {e:#}");
                     }
@@ -227,12 +237,14 @@ pub fn run(o: &Options) -> Result<Value> {
     let mut flown = flown.into_inner().unwrap();
     flown.sort_by_key(|f| f.index);
     let v = write_json(&flown)?;
-    let _ = std::fs::remove_dir_all(&work);
+    if o.keep.is_none() {
+        let _ = std::fs::remove_dir_all(&work);
+    }
     Ok(v)
 }
 
 /// The benchmark's figures over the missions flown so far.
-fn figures(o: &Options, latencies: &[f64], flown: &[Flown]) -> Value {
+fn figures(planned: usize, latencies: &[f64], flown: &[Flown]) -> Value {
     let (mut ok, mut errors, mut drifts, mut encounters, mut avoided) = (0usize, Vec::new(), Vec::new(), 0usize, 0usize);
     let mut per = Vec::new();
     for f in flown {
@@ -265,7 +277,7 @@ fn figures(o: &Options, latencies: &[f64], flown: &[Flown]) -> Value {
         "latency_ms_p50": q(0.5),
         "latency_ms_p99": q(0.99),
         "latency_samples": latencies.len(),
-        "missions": o.missions,
+        "missions": planned,
         "missions_flown": flown.len(),
         "mission_success_pct": pct(ok, flown.len()),
         "final_error_m_median": med(&errors),

@@ -344,6 +344,13 @@ enum BenchCmd {
         /// use a 2-core machine better than one).
         #[arg(long, default_value_t = 2)]
         jobs: usize,
+        /// Fly only these missions of the run (comma-separated indices), e.g. to look at
+        /// the failures of an earlier run with the same --seed.
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<usize>,
+        /// Keep each mission's flight record (flight.csv/svg, summary.json) under DIR.
+        #[arg(long, value_name = "DIR")]
+        keep: Option<PathBuf>,
     },
     /// Simulator: physics steps per second, render time per frame of both cameras.
     Sim {
@@ -451,8 +458,8 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs } } => {
-            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs })?;
+        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs, only, keep } } => {
+            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs, only, keep })?;
             bench_mission::print_table(&v);
             if let Some(p) = json {
                 println!("wrote {}", p.display());

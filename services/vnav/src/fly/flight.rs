@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 use vnav_sim::render::world::{ObstacleSpec, ShapeSpec};
+use vnav_schemas::ControlMode;
 
 /// An obstacle's footprint for the clearance check and the plot (NED metres).
 #[derive(Debug, Clone, PartialEq)]
@@ -111,6 +112,11 @@ pub struct FlightLog {
     /// CLOCK_MONOTONIC when the mission was started and when the vehicle was down again.
     pub flying_since_ns: Option<u64>,
     pub flying_until_ns: Option<u64>,
+    /// What happened when (stamp, event, detail): new paths, detections, controller mode
+    /// or waypoint changes, written as `events.csv` beside the tracks so a failed flight
+    /// can be read afterwards.
+    events: Vec<(u64, &'static str, String)>,
+    last_mode: Option<(ControlMode, u32)>,
 }
 
 impl FlightLog {
@@ -141,13 +147,24 @@ impl FlightLog {
         }
         Ok(())
     }
+    /// A new path, at the data time of the latest truth sample: a path's own stamp is the
+    /// planner's wall clock, which a lock-step simulation's data time does not follow.
     pub fn plan(&mut self, w: Vec<[f64; 3]>) {
+        let t_ns = self.truth.last().map_or(0, |q| q.t_ns);
+        let detail = w.iter().map(|p| format!("({:.2} {:.2})", p[0], p[1])).collect::<Vec<_>>().join(" ");
+        self.events.push((t_ns, "path", detail));
         self.plans.push(w);
     }
-    pub fn detection(&mut self, t_ns: u64) {
+    pub fn detection(&mut self, t_ns: u64, detail: String) {
+        self.events.push((t_ns, "detection", detail));
         self.detections.push(t_ns);
     }
-    pub fn controller_mode(&mut self, t_ns: u64, avoiding: bool) {
+    pub fn controller_mode(&mut self, t_ns: u64, mode: ControlMode, waypoint: u32) {
+        if self.last_mode != Some((mode, waypoint)) {
+            self.events.push((t_ns, "controller", format!("{mode:?} waypoint {waypoint}")));
+            self.last_mode = Some((mode, waypoint));
+        }
+        let avoiding = mode == ControlMode::Avoid;
         if avoiding && !self.in_avoid {
             self.avoid_starts.push(t_ns);
         }
@@ -176,6 +193,16 @@ impl FlightLog {
                 let t = (q.t_ns as f64 - t0 as f64) * 1e-9;
                 s.push_str(&format!("{name},{t:.3},{:.4},{:.4},{:.4}\n", q.p[0], q.p[1], q.p[2]));
             }
+        }
+        s
+    }
+
+    /// The events as CSV: `t_s,event,detail` (t on the tracks' time base).
+    pub fn events_csv(&self) -> String {
+        let t0 = self.truth.first().map_or(0, |q| q.t_ns);
+        let mut s = String::from("t_s,event,detail\n");
+        for (t, e, d) in &self.events {
+            s.push_str(&format!("{:.3},{e},{d}\n", (*t as f64 - t0 as f64) * 1e-9));
         }
         s
     }
@@ -316,11 +343,12 @@ mod tests {
             log.vo((i + 1) * s, [i as f64 * 1.01, 0.0, -1.5], false, false);
         }
         log.truth(12 * s, [10.0, 0.0, 0.0]);
-        log.detection(4 * s);
-        log.detection(4 * s + 100_000_000);
-        log.detection(9 * s);
-        log.controller_mode(4 * s, true);
-        log.controller_mode(5 * s, false);
+        log.detection(4 * s, "first".into());
+        log.detection(4 * s + 100_000_000, "second".into());
+        log.detection(9 * s, "third".into());
+        log.controller_mode(4 * s, ControlMode::Avoid, 1);
+        log.controller_mode(4 * s + 1, ControlMode::Avoid, 1);
+        log.controller_mode(5 * s, ControlMode::Track, 2);
         let obstacles = [box_at(5.0, 2.0, 0.0)];
         let sm = log.summary([10.0, 0.2], 0.5, 0.3, &obstacles, true);
         assert!(sm.success, "{sm:?}");
@@ -332,6 +360,10 @@ mod tests {
         assert_eq!(sm.detections, 2, "two encounters 5 s apart");
         assert_eq!((sm.obstacles_near, sm.obstacles_hit), (1, 0));
         assert_eq!(sm.avoidance_manoeuvres, 1);
+        // Events on the tracks' time base (the first truth sample at 0), a mode only when it changes.
+        let events = log.events_csv();
+        assert_eq!(events.lines().filter(|l| l.contains(",controller,")).count(), 2, "{events}");
+        assert!(events.contains("4.000,controller,Avoid waypoint 1") && events.contains("4.100,detection,second"), "{events}");
         assert!((sm.min_clearance_m.unwrap() - 1.5).abs() < 1e-9);
         // A box on the path is a collision, and a landing far from the goal a failure.
         let sm = log.summary([10.0, 0.0], 0.5, 0.3, &[box_at(5.0, 0.0, 0.0)], true);

@@ -111,6 +111,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     let title = format!("{}: plan, truth and VO ({})", mission.name, if o.lockstep { "lock-step" } else { "real time" });
     plot::write_svg(&svg, &title, &log, &obstacles, map.as_ref(), mission.goal_ne()).with_context(|| format!("writing {}", svg.display()))?;
     std::fs::write(out_dir.join("flight.csv"), log.to_csv())?;
+    std::fs::write(out_dir.join("events.csv"), log.events_csv())?;
     let json = serde_json::to_string_pretty(&s)?;
     std::fs::write(out_dir.join("summary.json"), &json)?;
     if let Some(p) = &o.json {
@@ -186,14 +187,19 @@ fn watch(
         }
         while let Some(s) = obstacle.recv()? {
             if s.detected && phase == Phase::Flying {
-                log.detection(s.stamp.stamp_ns);
+                let z = &s.free_zones;
+                let detail = format!(
+                    "ratio_mkp {:.2} ratio_c {:.2} very_close {} zones l {:.0} r {:.0} u {:.0} d {:.0}",
+                    s.ratio_mkp, s.ratio_c, s.very_close, z.left, z.right, z.up, z.down
+                );
+                log.detection(s.stamp.stamp_ns, detail);
             }
         }
         while let Some(c) = commands.recv()? {
             mode = c.mode;
             waypoint = c.waypoint_index;
             if phase == Phase::Flying {
-                log.controller_mode(c.stamp.stamp_ns, c.mode == ControlMode::Avoid);
+                log.controller_mode(c.stamp.stamp_ns, c.mode, c.waypoint_index);
             }
         }
         while let Some(s) = state.recv()? {
