@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
-use vnav_planner::{Cell, OccupancyGrid};
+use vnav_planner::OccupancyGrid;
 use vnav_schemas::{MapRef, MissionAction, MissionCommand, MissionPlan, Stamp, Waypoint};
 
 /// A request from the dashboard (JSON over the WebSocket, tagged by `op`).
@@ -72,34 +72,10 @@ fn wp(p: [f64; 3]) -> Waypoint {
     Waypoint { x: p[0], y: p[1], z: p[2], yaw: 0.0 }
 }
 
-/// Checks that `which` (north, east) is a cell the planner may plan from or to.
-fn check_point(map: &OccupancyGrid, which: &str, p: [f64; 2], yaml: &str) -> Result<(), InputError> {
-    if !finite(&p) {
-        return err(format!("the {which} ({}, {}) is not a number", p[0], p[1]));
-    }
-    let Some(c) = map.world_to_cell(p) else {
-        let (o, r) = (map.origin(), map.resolution());
-        return err(format!(
-            "the {which} ({:.2}, {:.2}) is outside the map {yaml} (north {:.2}..{:.2}, east {:.2}..{:.2})",
-            p[0],
-            p[1],
-            o[0],
-            o[0] + map.width() as f64 * r,
-            o[1],
-            o[1] + map.height() as f64 * r
-        ));
-    };
-    match map.cell(c) {
-        Some(Cell::Free) => Ok(()),
-        Some(Cell::Safety) => err(format!(
-            "the {which} ({:.2}, {:.2}) is within the {} m safety distance of an obstacle on {yaml}",
-            p[0],
-            p[1],
-            map.safety_distance()
-        )),
-        Some(cell) => err(format!("the {which} ({:.2}, {:.2}) is in an obstacle on {yaml} ({cell:?} cell)", p[0], p[1])),
-        None => err(format!("the {which} is outside the map {yaml}")),
-    }
+/// Checks that `which` (north, east) is a cell the planner may plan from or to: the
+/// planner's own check, so the dashboard refuses exactly what the planner would.
+fn check_point(map: &OccupancyGrid, which: &'static str, p: [f64; 2], yaml: &str) -> Result<(), InputError> {
+    map.check_point(which, p).map_err(|e| InputError(format!("the {e} (map {yaml})")))
 }
 
 fn altitude(a: Option<f64>, limits: &Limits) -> Result<f64, InputError> {

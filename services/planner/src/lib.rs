@@ -82,16 +82,28 @@ pub struct Path {
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
-    #[error("{which} point ({x:.2}, {y:.2}) is outside the map")]
-    OutsideMap { which: &'static str, x: f64, y: f64 },
-    #[error("{which} point ({x:.2}, {y:.2}) is in a cell that is not free ({cell:?})")]
-    Blocked { which: &'static str, x: f64, y: f64, cell: Cell },
+    #[error("{which} point ({x}, {y}) is not a number")]
+    NotANumber { which: &'static str, x: f64, y: f64 },
+    /// `extent`: the map's north min, max and east min, max (m).
+    #[error("{which} point ({x:.2}, {y:.2}) is outside the map (north {:.2}..{:.2}, east {:.2}..{:.2})", .extent[0], .extent[1], .extent[2], .extent[3])]
+    OutsideMap { which: &'static str, x: f64, y: f64, extent: [f64; 4] },
+    #[error("{which} point ({x:.2}, {y:.2}) {}", blocked_words(*.cell, *.safety_m))]
+    Blocked { which: &'static str, x: f64, y: f64, cell: Cell, safety_m: f64 },
     #[error("goal ({x:.2}, {y:.2}) cannot be reached from the start")]
     Unreachable { x: f64, y: f64 },
     #[error("no previous request to replan")]
     NothingToReplan,
     #[error("bad planner configuration: {0}")]
     Config(String),
+}
+
+/// Why a point of a mission cannot be flown to, in words an operator reads.
+fn blocked_words(cell: Cell, safety_m: f64) -> String {
+    match cell {
+        Cell::Safety => format!("is within the {safety_m} m safety distance of an obstacle"),
+        Cell::Unknown => "is in an unknown part of the map".into(),
+        other => format!("is in an obstacle ({other:?} cell)"),
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

@@ -270,12 +270,18 @@ impl OccupancyGrid {
     /// cell, the safety boundary of Sec. 5.1.1 applied (a point within the safety distance of
     /// an obstacle is as unflyable as the obstacle). `which` names the point in the error.
     pub fn check_point(&self, which: &'static str, p: [f64; 2]) -> Result<(), PlanError> {
+        let (x, y) = (p[0], p[1]);
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(PlanError::NotANumber { which, x, y });
+        }
         let Some(c) = self.world_to_cell(p) else {
-            return Err(PlanError::OutsideMap { which, x: p[0], y: p[1] });
+            let (o, r) = (self.origin, self.resolution);
+            let extent = [o[0], o[0] + self.width as f64 * r, o[1], o[1] + self.height as f64 * r];
+            return Err(PlanError::OutsideMap { which, x, y, extent });
         };
         match self.cell(c).unwrap_or(Cell::Occupied) {
             Cell::Free => Ok(()),
-            cell => Err(PlanError::Blocked { which, x: p[0], y: p[1], cell }),
+            cell => Err(PlanError::Blocked { which, x, y, cell, safety_m: self.safety_distance }),
         }
     }
 
@@ -579,7 +585,7 @@ mod validation_tests {
         let m = hall();
         let outside = validate_mission(&m, Some([-1.0, 2.0]), &[], Some([8.5, 5.5])).unwrap_err();
         assert!(matches!(outside, PlanError::OutsideMap { which: "start", .. }), "{outside}");
-        assert!(outside.to_string().contains("start point (-1.00, 2.00) is outside the map"), "{outside}");
+        assert!(outside.to_string().contains("start point (-1.00, 2.00) is outside the map (north 0.00.."), "{outside}");
         let far = validate_mission(&m, Some([1.5, 0.5]), &[], Some([10.5, 5.5])).unwrap_err();
         assert!(matches!(far, PlanError::OutsideMap { which: "goal", .. }), "{far}");
         let on_block = validate_mission(&m, Some([1.5, 0.5]), &[], Some([4.5, 2.5])).unwrap_err();
@@ -587,7 +593,9 @@ mod validation_tests {
         // Next to the block: inside the safety distance, as unflyable.
         let near = validate_mission(&m, Some([1.5, 0.5]), &[[3.5, 2.5]], Some([8.5, 5.5])).unwrap_err();
         assert!(matches!(near, PlanError::Blocked { which: "waypoint", cell: Cell::Safety, .. }), "{near}");
+        assert!(near.to_string().contains("within the 1 m safety distance of an obstacle"), "{near}");
+        assert!(on_block.to_string().contains("is in an obstacle (Occupied cell)"), "{on_block}");
         let nan = validate_mission(&m, Some([f64::NAN, 0.5]), &[], None).unwrap_err();
-        assert!(matches!(nan, PlanError::OutsideMap { .. }), "{nan}");
+        assert!(matches!(nan, PlanError::NotANumber { which: "start", .. }), "{nan}");
     }
 }
