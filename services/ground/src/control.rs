@@ -179,6 +179,7 @@ pub fn command(action: &str, mission_id: u64, plan_seen: bool) -> Result<Mission
 #[cfg(test)]
 mod tests {
     use super::*;
+    use vnav_planner::Cell;
 
     fn repo() -> PathBuf {
         PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
