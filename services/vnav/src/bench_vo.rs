@@ -39,7 +39,8 @@
 //! lens distortion, perfect sensor) instead of the AR.Drone-like one;
 //! `VNAV_BENCH_VO_TRACE=DIR` writes `DIR/<flight>_<config>.csv` per frame
 //! (stamp, truth x y z roll pitch yaw, estimate x y z roll pitch yaw,
-//! status, inliers, sonar); `VNAV_BENCH_VO_OVERRIDES='<toml>'` merges
+//! status, inliers, sonar, new_reference); `VNAV_BENCH_VO_ATT_NOISE=s` scales the
+//! attitude measurement's noise; `VNAV_BENCH_VO_OVERRIDES='<toml>'` merges
 //! VoConfig fields over every preset, as `[vo]` of `deploy/config/vo.toml`
 //! does (e.g. `fusion = { altitude_weight = 0.1 }`).
 
@@ -196,7 +197,13 @@ pub fn simulate(f: &Flight, w: u32, h: u32, ideal_camera: bool, mut on_frame: im
     let stride = cam.min_stride();
     let period_ns = 1_000_000_000u64 / 30;
     let mut noise = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let (n_tilt, n_yaw) = (Normal::new(0.0, 0.5f64.to_radians())?, Normal::new(0.0, 1f64.to_radians())?);
+    // `VNAV_BENCH_VO_ATT_NOISE=s` or `=tilt,yaw` scales the attitude noise (diagnostic: what of
+    // the error it makes).
+    let scale = std::env::var("VNAV_BENCH_VO_ATT_NOISE").unwrap_or_default();
+    let mut s_att = scale.split(',').map(|v| v.trim().parse::<f64>().unwrap_or(1.0));
+    let s_tilt = s_att.next().unwrap_or(1.0);
+    let s_yaw = s_att.next().unwrap_or(s_tilt);
+    let (n_tilt, n_yaw) = (Normal::new(0.0, s_tilt * 0.5f64.to_radians())?, Normal::new(0.0, s_yaw * 1f64.to_radians())?);
     let mut frames = 0usize;
     let mut px = vec![0u8; cam.frame_len(stride)];
     let mut s_along = 0.0;
@@ -286,7 +293,7 @@ impl Runner {
                 std::fs::create_dir_all(&dir)?;
                 let mut w = std::io::BufWriter::new(std::fs::File::create(&p).with_context(|| p.display().to_string())?);
                 use std::io::Write;
-                writeln!(w, "stamp_ns,tx,ty,tz,troll,tpitch,tyaw,ex,ey,ez,eroll,epitch,eyaw,status,inliers,sonar")?;
+                writeln!(w, "stamp_ns,tx,ty,tz,troll,tpitch,tyaw,ex,ey,ez,eroll,epitch,eyaw,status,inliers,sonar,new_reference")?;
                 Some(w)
             }
             None => None,
@@ -314,8 +321,8 @@ impl Runner {
             let (t, p, a, b) = (f.truth, e.position_ned, f.truth_euler, e.attitude);
             writeln!(
                 w,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{}",
-                f.stamp_ns, t[0], t[1], t[2], a[0], a[1], a[2], p[0], p[1], p[2], b.roll, b.pitch, b.yaw, e.status, e.quality.inliers, f.sonar.unwrap_or(f64::NAN)
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{:?},{},{},{}",
+                f.stamp_ns, t[0], t[1], t[2], a[0], a[1], a[2], p[0], p[1], p[2], b.roll, b.pitch, b.yaw, e.status, e.quality.inliers, f.sonar.unwrap_or(f64::NAN), e.new_reference as u8
             )?;
         }
         self.estimate.push(e.position_ned);

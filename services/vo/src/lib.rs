@@ -106,6 +106,12 @@
 //!   camera model, was the several-% error on the rendered flights.
 //!   A sonar range is projected on the vertical first
 //!   ([`homography::altitude_from_range`], `r cos φ cos θ`).
+//!   `fast_fused` takes the kept ground point from the frame's homography,
+//!   `ⁱH_w⁻¹` of the principal point, not from the pose decomposed from it
+//!   ([`pipeline::FusionParams::point_from_map`]). Switchable, not a preset's:
+//!   a keyframe that keeps its homography for its life while the fusion
+//!   carries attitude and altitude from frame to frame
+//!   ([`pipeline::ReferenceAnchor::Keyframe`]).
 //! * `tracking` (`VoConfig::fast()`): keyframe corners (Shi-Tomasi, ≤ 400,
 //!   300 tracked) found in every frame by our own pyramidal Lucas-Kanade
 //!   (3 levels, 11×11 window; the workspace's OpenCV has no `video`

@@ -84,11 +84,45 @@ pub struct FusionParams {
     /// Keep the ground point on the optical axis when correcting (moves the
     /// position with the tilt correction); off = position kept.
     pub keep_axis_point: bool,
+    /// How the reference's world homography follows the fused frames.
+    pub reference_anchor: ReferenceAnchor,
+    /// Take the kept ground point from the frame's world homography itself
+    /// (`ⁱH_w⁻¹` of the pixel) rather than from the pose decomposed from it.
+    /// They differ when the chained homography is not exactly a camera's
+    /// (the keyframe's tilt error composed with the measured motion), and
+    /// the decomposed pose's point then moves with every frame's attitude
+    /// noise: on the random flight its error random-walks 3.8 mm a frame
+    /// (rms), the map's 0.4 mm (`vnav bench vo`, fast_fused, session 4:
+    /// ATE rectangle 0.092 → 0.032 m, square_wave 0.096 → 0.066 m, random
+    /// 0.152 → 0.092 m, indoor 0.045 → 0.044 m).
+    pub point_from_map: bool,
+}
+
+/// How a fused frame re-anchors the reference it was matched against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceAnchor {
+    /// `ʳH_w = (ⁱH_r)⁻¹ ⁱH_w` of the latest fused frame: each frame's
+    /// correction reaches the next through the reference, which makes the
+    /// chain one of frame-to-frame steps again (random flight ATE 0.152 m,
+    /// 0.092 m with `point_from_map`).
+    #[default]
+    Latest,
+    /// Not re-anchored: the reference keeps the homography it was made with,
+    /// so a frame's ground point is measured against its keyframe and the
+    /// error grows once per keyframe, not once per frame; the fused attitude
+    /// and altitude are carried from frame to frame by the VO's own motion
+    /// since the last frame (a complementary filter with its own state).
+    /// With `point_from_map`, ATE rectangle / square_wave / random / indoor
+    /// 0.068 / 0.110 / 0.060 / 0.040 m against `Latest`'s 0.032 / 0.066 /
+    /// 0.092 / 0.044 m (`vnav bench vo`, fast_fused, session 4); without
+    /// `point_from_map` random 0.546 m.
+    Keyframe,
 }
 
 impl Default for FusionParams {
     fn default() -> Self {
-        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.02, altitude_weight: 0.1, keep_axis_point: true }
+        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.02, altitude_weight: 0.1, keep_axis_point: true, reference_anchor: ReferenceAnchor::Latest, point_from_map: false }
     }
 }
 
@@ -229,6 +263,11 @@ impl VoConfig {
     pub fn fast_fused() -> Self {
         let mut c = Self::fast();
         c.fusion.enabled = true;
+        // The kept ground point from the frame's homography (session 4, ATE
+        // rectangle / square_wave / random / indoor 0.092 / 0.096 / 0.152 /
+        // 0.045 m → see `FusionParams::point_from_map`; `vnav bench vo`). The SIFT
+        // presets keep session 3's fusion, which their measured figures are of.
+        c.fusion.point_from_map = true;
         c
     }
     /// As [`VoConfig::fast`] but keyframes detected with SIFT at half
@@ -427,6 +466,9 @@ pub struct VisualOdometry {
     step_motion: Matrix3<f64>,
     /// A new keyframe whose feature detection waits for [`VisualOdometry::finish_reference`].
     pending: Option<PendingReference>,
+    /// Fusion with [`ReferenceAnchor::Keyframe`]: the last frame's pose as
+    /// measured against its reference (the VO's) and as fused.
+    fusion_state: Option<(VehiclePose, VehiclePose)>,
 }
 
 fn pts(kps: &[Keypoint], idx: impl Iterator<Item = usize>) -> Vec<Point2<f64>> {
@@ -464,6 +506,7 @@ impl VisualOdometry {
             key_pyramid: None,
             step_motion: Matrix3::identity(),
             pending: None,
+            fusion_state: None,
         })
     }
 
@@ -506,6 +549,7 @@ impl VisualOdometry {
         self.key_pyramid = None;
         self.step_motion = Matrix3::identity();
         self.pending = None;
+        self.fusion_state = None;
     }
 
     fn hold(&mut self, stamp_ns: u64, reason: DegradeReason, quality: Quality) -> VoEstimate {
@@ -517,6 +561,7 @@ impl VisualOdometry {
             self.previous = None;
             self.key_pyramid = None;
             self.step_motion = Matrix3::identity();
+            self.fusion_state = None;
         }
         let p = self.pose.unwrap_or(VehiclePose { position: Vector3::zeros(), r_bw: Matrix3::identity() });
         VoEstimate {
@@ -657,6 +702,7 @@ impl VisualOdometry {
             self.key_pyramid = pyramid;
             self.step_motion = Matrix3::identity();
             self.pose = Some(pose);
+            self.fusion_state = Some((pose, pose));
             self.last_stamp = Some(stamp_ns);
             self.degraded_run = 0;
             return Ok(Ok(VoEstimate {
@@ -732,6 +778,7 @@ impl VisualOdometry {
         }
 
         // Fusion (beyond the seed).
+        let raw = pose;
         let mut h_world = h_world;
         if self.config.fusion.enabled {
             let fp = &self.config.fusion;
@@ -742,7 +789,25 @@ impl VisualOdometry {
             // correction keeps that point and moves the camera along the
             // corrected axis: correcting the tilt then also corrects the
             // position error that came with it.
-            let centre = optical_axis_ground_point(&pose, &self.config.mounting);
+            let centre = if fp.point_from_map {
+                let pp = Point2::new(self.camera.cx, self.camera.cy);
+                h_world.try_inverse().and_then(|hi| transfer(&hi, &pp)).map(|q| Vector3::new(q.x, q.y, 0.0))
+            } else {
+                optical_axis_ground_point(&pose, &self.config.mounting)
+            };
+            if fp.reference_anchor == ReferenceAnchor::Keyframe
+                && let Some((raw_prev, fused_prev)) = self.fusion_state
+            {
+                // The VO's motion since the last frame, applied to the last
+                // fused pose: attitude and altitude corrections persist from
+                // frame to frame although the reference is not re-anchored.
+                // (A frame matched against the previous frame, whose
+                // homography is the fused one, moved from the fused pose.)
+                let from = if used_previous { fused_prev } else { raw_prev };
+                pose.r_bw = pose.r_bw * from.r_bw.transpose() * fused_prev.r_bw;
+                pose.position.z = fused_prev.position.z + (pose.position.z - from.position.z);
+                changed = true;
+            }
             if let Some(att) = aux.attitude {
                 let e = pose.euler();
                 let blend = |v: f64, m: f64, w: f64| wrap_pi(v + w * wrap_pi(m - v));
@@ -765,7 +830,9 @@ impl VisualOdometry {
                 // ... and the reference it was chained from, so the next
                 // frames matched against it inherit the correction:
                 // ʳH_w = (ⁱH_r)⁻¹ ⁱH_w.
-                if let Some(inv) = fit.h.try_inverse() {
+                if fp.reference_anchor == ReferenceAnchor::Latest
+                    && let Some(inv) = fit.h.try_inverse()
+                {
                     let base = if used_previous { self.previous.as_mut() } else { self.reference.as_mut() };
                     if let Some(b) = base {
                         b.h_world = chain(&inv, &h_world);
@@ -814,6 +881,8 @@ impl VisualOdometry {
             self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             new_reference = true;
         }
+        // A new reference is anchored on the fused pose: the next frame moves from it.
+        self.fusion_state = Some((if new_reference { pose } else { raw }, pose));
         if tracking && pyramid.is_some() && (new_reference || !self.config.tracking.keyframe_template) {
             self.key_pyramid = pyramid;
         }

@@ -7,6 +7,7 @@ use nalgebra::Vector3;
 use opencv::prelude::*;
 use vnav_vo::homography::{Mounting, VehiclePose, world_to_frame_homography};
 use vnav_vo::quality::frame_stats;
+use vnav_vo::pipeline::ReferenceAnchor;
 use vnav_vo::{AuxMeasurements, CameraModel, Euler, GrayImage, VisualOdometry, VoConfig, VoStatus};
 
 const W: i32 = 320;
@@ -161,7 +162,14 @@ fn fusion_corrects_a_wrong_initial_altitude() {
     // is tuned for the sonar's noise when ζ is right from the first frame
     // (`vnav bench vo`) and takes about three times as long (0.13 m here).
     fused_cfg.fusion.altitude_weight = 0.3;
-    for cfg in [VoConfig::seed(), fused_cfg] {
+    let mut fast_cfg = VoConfig::fast_fused();
+    fast_cfg.fusion.altitude_weight = 0.3;
+    // A keyframe not re-anchored on every fused frame
+    // (`ReferenceAnchor::Keyframe`): the altitude correction has to reach
+    // the scale through the fusion's own state and the next keyframes.
+    let mut fixed_cfg = fast_cfg.clone();
+    fixed_cfg.fusion.reference_anchor = ReferenceAnchor::Keyframe;
+    for cfg in [VoConfig::seed(), fused_cfg, fast_cfg, fixed_cfg] {
         let fused = cfg.fusion.enabled;
         let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.4), ..cfg }, camera()).unwrap();
         let mut err = 0.0;
@@ -175,10 +183,13 @@ fn fusion_corrects_a_wrong_initial_altitude() {
         }
         finals.push(err);
     }
-    eprintln!("final error with ζ 20 % off: seed {:.3} m, fused {:.3} m", finals[0], finals[1]);
+    eprintln!("final error with ζ 20 % off: seed {:.3} m, fused {:.3} m, fast_fused {:.3} m, keyframe-anchored {:.3} m", finals[0], finals[1], finals[2], finals[3]);
     // Seed: ≈ 0.2·(1.6, 0.9, 2.3 m) ≈ 0.58 m off; fused: a few centimetres.
     assert!(finals[0] > 0.4);
     assert!(finals[1] < 0.1 && finals[1] < 0.2 * finals[0]);
+    for f in &finals[1..] {
+        assert!(*f < 0.1 && *f < 0.2 * finals[0], "{f}");
+    }
 }
 
 #[test]
