@@ -63,6 +63,8 @@ impl_message! {
     Health => "vnav.Health" v 1,
     SimTruth => "vnav.SimTruth" v 1,
     Blob => "vnav.Blob" v 1,
+    LinkHeartbeat => "vnav.LinkHeartbeat" v 1,
+    GroundLink => "vnav.GroundLink" v 1,
 }
 
 /// Name of a schema id, if it is one of ours (for monitoring tools).
@@ -144,6 +146,8 @@ pub fn describe(bytes: &[u8]) -> Result<String, DecodeError> {
         "vnav.MissionCommand" => j::<MissionCommand>(bytes),
         "vnav.Health" => j::<Health>(bytes),
         "vnav.SimTruth" => j::<SimTruth>(bytes),
+        "vnav.LinkHeartbeat" => j::<LinkHeartbeat>(bytes),
+        "vnav.GroundLink" => j::<GroundLink>(bytes),
         "vnav.Blob" => decode::<Blob>(bytes).map(|(_, m)| format!("Blob {{ stamp: {:?}, len: {} }}", m.stamp, m.data.len())),
         _ => unreachable!("schema_name only returns known names"),
     }
@@ -151,3 +155,6 @@ pub fn describe(bytes: &[u8]) -> Result<String, DecodeError> {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod link_tests;

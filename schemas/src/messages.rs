@@ -292,6 +292,35 @@ pub struct Health {
     pub dropped_messages: u64,
 }
 
+// ------------------------------------------------------------------- link
+
+/// `link/heartbeat`: the ground station's heartbeat, sent over the link only (never on a
+/// host's own bus) by the ground side's bridge, so the vehicle can tell that the ground is
+/// there (a zenoh session may outlive a dead Wi-Fi link for its whole lease).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkHeartbeat {
+    /// `seq` counts heartbeats from 1; `stamp_ns` is the ground's monotonic clock.
+    pub stamp: Stamp,
+    /// Who sends it (the ground deploy's name), for the log.
+    pub station: String,
+}
+
+/// `link/ground`: the vehicle's view of its link to the ground station, published on the
+/// vehicle's bus by its bridge a few times a second; the gateway's link-loss behaviour
+/// (hold, then return or land) runs on it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GroundLink {
+    pub stamp: Stamp,
+    /// A ground heartbeat arrived within the bridge's `loss_after_ms`.
+    pub connected: bool,
+    /// Since the last ground heartbeat (ms); u32::MAX when none was ever heard.
+    pub last_heard_age_ms: u32,
+    /// Ground heartbeats received so far.
+    pub heartbeats: u64,
+    /// Times the link was lost so far.
+    pub outages: u32,
+}
+
 // -------------------------------------------------------------------- sim
 
 /// `sim/truth`: the simulator's ground truth, stamped like the frame it

@@ -85,6 +85,10 @@ pub const CONTROLLER_COMMAND: Topic<ControllerCommand> = Topic::new("controller/
 pub const MISSION_PLAN: Topic<MissionPlan> = Topic::new("mission/plan", TopicClass::State, 256 * KIB);
 pub const MISSION_COMMAND: Topic<MissionCommand> = Topic::new("mission/command", TopicClass::Command, 4 * KIB);
 pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("sim/truth", TopicClass::State, 4 * KIB);
+/// The ground station's heartbeat: a zenoh key only (see [`LinkHeartbeat`]).
+pub const LINK_HEARTBEAT: Topic<LinkHeartbeat> = Topic::new("link/heartbeat", TopicClass::State, 4 * KIB);
+/// The vehicle's link to the ground station, from the vehicle's bridge.
+pub const LINK_GROUND: Topic<GroundLink> = Topic::new("link/ground", TopicClass::State, 4 * KIB);
 
 /// `health/<service>`: every service's heartbeat.
 pub fn health(service: &str) -> Topic<Health> {
@@ -114,6 +118,8 @@ pub fn all_fixed() -> Vec<TopicSpec> {
         MISSION_PLAN.spec,
         MISSION_COMMAND.spec,
         SIM_TRUTH.spec,
+        LINK_HEARTBEAT.spec,
+        LINK_GROUND.spec,
     ]
 }
 

@@ -9,4 +9,5 @@ mod obstacle;
 mod planning;
 mod records;
 mod sim;
+mod split;
 mod vo;

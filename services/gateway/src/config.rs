@@ -141,6 +141,8 @@ pub struct GatewayConfig {
     pub signing_allow_unsigned: bool,
     /// Send `vo/pose` as VISION_POSITION_ESTIMATE.
     pub send_vision: bool,
+    /// The ground link lost (`link/ground`): hold, then return or land (see `link_loss`).
+    pub link_loss: crate::link_loss::LinkLossConfig,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -210,6 +212,7 @@ impl Default for GatewayConfig {
             signing_link_id: 0,
             signing_allow_unsigned: false,
             send_vision: true,
+            link_loss: Default::default(),
         }
     }
 }
@@ -246,6 +249,7 @@ impl GatewayConfig {
             return bad("px4 thrust limits: 0 <= min < hover < max <= 1");
         }
         crate::address::Address::parse(&self.address)?;
+        self.link_loss.validate().map_err(crate::GatewayError::Config)?;
         Ok(())
     }
 }

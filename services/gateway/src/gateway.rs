@@ -8,6 +8,7 @@ use std::collections::VecDeque;
 use crate::autopilot::{self, AutopilotKind, Recognised, WantedMode, flight_mode};
 use crate::codec::DecodeStats;
 use crate::commander::{CommandSpec, Commander, Outcome, Purpose, result_name};
+use crate::link_loss::{Decision, LinkLoss};
 use crate::config::{AutopilotExpectation, ControllerLand, GatewayConfig, OwnType, SetpointClock, SetpointType};
 use crate::setpoint::{Sent, Shaper, VehicleNow};
 use crate::telemetry::Telemetry;
@@ -19,7 +20,7 @@ use mavlink::dialects::ardupilotmega::{
 };
 use mavlink::{MavHeader, MessageData};
 use vnav_schemas::{
-    ControlMode, ControllerCommand, FlightMode, LinkStatus, MissionAction, MissionCommand, MissionPlan, Nav,
+    ControlMode, ControllerCommand, FlightMode, GroundLink, LinkStatus, MissionAction, MissionCommand, MissionPlan, Nav,
     Stamp, VehicleState, VoPose, VoStatus,
 };
 
@@ -77,6 +78,8 @@ pub enum Phase {
     Paused,
     /// Landing commanded; until the autopilot reports landed or disarms.
     Landing,
+    /// The ground link stayed lost: flying to the take-off point on position setpoints.
+    Returning,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -133,6 +136,16 @@ pub struct Gateway {
     reported_unsupported: bool,
     reported_mismatch: bool,
     reported_supervision: Supervision,
+    link_loss: LinkLoss,
+    /// Where the mission took off (north, east: local position), the return's target.
+    home: Option<[f64; 2]>,
+    /// The return's altitude (NED down), held from where the return began.
+    return_down: Option<f64>,
+    /// Paused by a lost ground link (not the operator): resumes with the link and the
+    /// controller's stream.
+    paused_by_link: bool,
+    /// The link is back: resume at the controller's next command.
+    resume_on_command: bool,
 }
 
 fn step_cmd(cmd: MavCmd, params: [f32; 7], what: String) -> Step {
@@ -142,6 +155,7 @@ fn step_cmd(cmd: MavCmd, params: [f32; 7], what: String) -> Step {
 impl Gateway {
     pub fn new(cfg: GatewayConfig, now_ns: u64) -> Result<Self, GatewayError> {
         cfg.validate()?;
+        let cfg_link_loss = cfg.link_loss.clone();
         Ok(Gateway {
             shaper: Shaper::new(&cfg),
             watchdog: Watchdog::new(cfg.stale_ms, cfg.land_after_ms),
@@ -169,6 +183,11 @@ impl Gateway {
             reported_unsupported: false,
             reported_mismatch: false,
             reported_supervision: Supervision::Idle,
+            link_loss: LinkLoss::new(cfg_link_loss),
+            home: None,
+            return_down: None,
+            paused_by_link: false,
+            resume_on_command: false,
         })
     }
 
@@ -432,6 +451,12 @@ impl Gateway {
     /// `controller/command`.
     pub fn on_command(&mut self, now_ns: u64, cmd: &ControllerCommand, out: &mut Output) {
         self.watchdog.command(now_ns);
+        if self.resume_on_command && self.phase == Phase::Paused {
+            out.info("ground link back, controller commands too: mission resumed");
+            self.phase = Phase::Flying;
+            self.paused_by_link = false;
+        }
+        self.resume_on_command = false;
         // The time between the commands' data: the shaper's slew limits then hold in the
         // vehicle's time also when that runs faster than the wall clock (lock-step).
         let data_dt = self
@@ -499,6 +524,7 @@ impl Gateway {
                 if self.phase == Phase::Paused {
                     out.info("mission resumed");
                     self.phase = Phase::Flying;
+                    self.paused_by_link = false;
                 } else {
                     out.warn(format!("resume ignored: not paused ({:?})", self.phase));
                 }
@@ -549,6 +575,9 @@ impl Gateway {
         self.watchdog.reset();
         self.shaper.reset();
         let airborne = self.armed() && !self.telemetry.landed(true);
+        // The return's target: here, when taking off from here; else the local origin.
+        self.home = Some(if airborne { [0.0, 0.0] } else { self.telemetry.local(now_ns).map(|(p, _)| [p[0], p[1]]).unwrap_or([0.0, 0.0]) });
+        self.link_loss.reset();
         if airborne {
             out.info(format!("mission start: {} is airborne, taking over from its current position", kind.name()));
         } else {
@@ -757,6 +786,8 @@ impl Gateway {
             out.info(format!("landed ({})", if self.armed() { "still armed" } else { "disarmed" }));
             self.phase = Phase::Idle;
             self.watchdog.reset();
+            self.link_loss.reset();
+            self.paused_by_link = false;
         }
         // Say when the stream goes stale and when it is back (once each, while flying).
         let sup = self.watchdog.state(now_ns);
@@ -775,7 +806,7 @@ impl Gateway {
         if self.watchdog.state(now_ns) == Supervision::Land
             && self.armed()
             && !self.telemetry.landed(true)
-            && !matches!(self.phase, Phase::Landing | Phase::Paused)
+            && !matches!(self.phase, Phase::Landing | Phase::Paused | Phase::Returning)
         {
             out.error(format!(
                 "no controller command for {:.1} s: landing",
@@ -784,9 +815,70 @@ impl Gateway {
             self.watchdog.reset();
             self.start_land(now_ns, out);
         }
+        let position = self.telemetry.local(now_ns).map(|(p, _)| p);
+        if let Some(d) = self.link_loss.tick(now_ns, self.home.unwrap_or([0.0, 0.0]), position) {
+            self.on_link_decision(now_ns, d, out);
+        }
         if self.cfg.setpoint_clock == SetpointClock::Wall {
             self.stream(now_ns, false, None, out);
         }
+    }
+
+    /// `link/ground` from the vehicle's bridge.
+    pub fn on_ground_link(&mut self, now_ns: u64, g: &GroundLink, out: &mut Output) {
+        let flying = self.phase == Phase::Flying || (self.phase == Phase::Paused && self.paused_by_link);
+        if let Some(d) = self.link_loss.on_ground_link(now_ns, g.connected, flying) {
+            self.on_link_decision(now_ns, d, out);
+        }
+    }
+
+    fn on_link_decision(&mut self, now_ns: u64, d: Decision, out: &mut Output) {
+        let hold_s = self.cfg.link_loss.hold_s;
+        match d {
+            Decision::Hold if self.phase == Phase::Flying => {
+                out.warn(format!("ground link lost: holding (hovering) for up to {hold_s:.1} s, then {:?}", self.cfg.link_loss.action));
+                self.phase = Phase::Paused;
+                self.paused_by_link = true;
+            }
+            Decision::Resume if self.phase == Phase::Paused && self.paused_by_link => {
+                out.info("ground link back: resuming the mission at the controller's next command");
+                self.resume_on_command = true;
+            }
+            Decision::Return(home) if self.armed() && matches!(self.phase, Phase::Paused | Phase::Flying) => {
+                let down = self.telemetry.local(now_ns).map(|(p, _)| p[2]).unwrap_or(-self.mission_altitude.unwrap_or(self.cfg.takeoff_altitude_m));
+                out.warn(format!(
+                    "ground link still lost after {hold_s:.1} s: returning to the take-off point ({:.2}, {:.2}) at {:.2} m",
+                    home[0], home[1], -down
+                ));
+                self.return_down = Some(down);
+                self.phase = Phase::Returning;
+                self.paused_by_link = false;
+            }
+            Decision::Land if self.armed() && !matches!(self.phase, Phase::Landing | Phase::Idle) => {
+                out.warn(if self.phase == Phase::Returning {
+                    "back over the take-off point: landing".to_string()
+                } else {
+                    format!("ground link still lost after {hold_s:.1} s: landing")
+                });
+                self.paused_by_link = false;
+                self.start_land(now_ns, out);
+            }
+            _ => {}
+        }
+    }
+
+    /// The return: a position setpoint over the take-off point, at the setpoint rate.
+    fn stream_return(&mut self, now_ns: u64, force: bool, out: &mut Output) {
+        let period = (1e9 / self.cfg.setpoint_hz) as u64;
+        let due = self.next_setpoint_ns.is_none_or(|t| now_ns + 500_000 >= t);
+        let (Some(target), true) = (self.target, force || due) else { return };
+        let home = self.home.unwrap_or([0.0, 0.0]);
+        let down = self.return_down.unwrap_or(-self.cfg.takeoff_altitude_m);
+        let msg = crate::link_loss::position_target([home[0], home[1], down], self.telemetry.attitude.yaw, self.time_boot_ms(now_ns), target);
+        out.mav.push(msg);
+        self.stats.setpoints += 1;
+        self.last_setpoint_ns = Some(now_ns);
+        self.next_setpoint_ns = Some(now_ns + period);
     }
 
     fn own_heartbeat(&self) -> MavMessage {
@@ -827,6 +919,9 @@ impl Gateway {
 
     /// `data_dt`: the time since the previous command's data, when a command forces the send.
     fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) {
+        if self.phase == Phase::Returning {
+            return self.stream_return(now_ns, force, out);
+        }
         let Some(nav) = self.demand(now_ns) else {
             self.stream_since = None;
             return;

@@ -8,6 +8,7 @@
 //! * [`setpoint`]: Nav(φ, θ, ψ, ϑ) (Algorithms 5, 7) → SET_ATTITUDE_TARGET or
 //!   SET_POSITION_TARGET_LOCAL_NED, with the tilt / yaw-rate / climb-rate clamps;
 //! * [`watchdog`]: command freshness (follow → hover → land);
+//! * [`link_loss`]: the ground link gone (`link/ground`): hold, then return or land;
 //! * [`telemetry`]: the autopilot's telemetry → `vehicle/state`;
 //! * [`codec`]: framing, counting of malformed frames, MAVLink 2 signing;
 //! * [`address`]: `udpin:` / `udpout:` / `tcpout:` (`tcp:`) / `tcpin:` / `serial:` addresses;
@@ -94,6 +95,7 @@ pub mod codec;
 pub mod commander;
 pub mod config;
 pub mod gateway;
+pub mod link_loss;
 pub mod setpoint;
 pub mod telemetry;
 pub mod transport;

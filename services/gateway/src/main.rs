@@ -1,5 +1,5 @@
 //! `vnav-gateway`: the vehicle gateway service. Bus inputs `controller/command`, `vo/pose`,
-//! `mission/command`, `mission/plan`; output `vehicle/state`; MAVLink on the configured address.
+//! `mission/command`, `mission/plan`, `link/ground`; output `vehicle/state`; MAVLink on the configured address.
 //! The MAVLink reader runs on its own thread feeding a channel, drained on a 10 ms tick
 //! (which also drives the ≥ 20 Hz setpoint stream and the 1 Hz heartbeat); a controller
 //! command is turned into a setpoint as soon as it arrives.
@@ -45,12 +45,13 @@ fn main() -> Result<()> {
     let poses = node.subscribe(&topics::VO_POSE)?;
     let missions = node.subscribe(&topics::MISSION_COMMAND)?;
     let plans = node.subscribe(&topics::MISSION_PLAN)?;
+    let ground_link = node.subscribe(&topics::LINK_GROUND)?;
     let state_pub = node.publisher(&topics::VEHICLE_STATE)?;
     let mut gw = Gateway::new(cfg, monotonic_ns())?;
     let mut last_state_ns = 0u64;
     let mut last_stats_log = monotonic_ns();
 
-    node.run(&[&commands, &poses, &missions, &plans], Some(Duration::from_millis(10)), |event, status| {
+    node.run(&[&commands, &poses, &missions, &plans, &ground_link], Some(Duration::from_millis(10)), |event, status| {
         let now = monotonic_ns();
         let mut out = Output::default();
         match event {
@@ -72,6 +73,11 @@ fn main() -> Result<()> {
             Event::Input(3) => {
                 while let Some(p) = plans.recv()? {
                     gw.on_plan(&p);
+                }
+            }
+            Event::Input(4) => {
+                while let Some(g) = ground_link.recv()? {
+                    gw.on_ground_link(now, &g, &mut out);
                 }
             }
             Event::Tick => {

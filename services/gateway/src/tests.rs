@@ -10,6 +10,9 @@ use mavlink::dialects::ardupilotmega::{
 };
 use vnav_schemas::{ControlMode, ControllerCommand, FlightMode, MissionAction, MissionCommand, Nav};
 
+/// The ground link lost mid-flight (link_loss), on this rig.
+mod link_loss_flight;
+
 const MS: u64 = 1_000_000;
 
 /// A scripted autopilot: answers commands, keeps armed / mode / altitude.

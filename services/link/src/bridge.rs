@@ -35,8 +35,19 @@ pub fn run(node: &mut Node, vehicle: &str, cfg: &LinkConfig) -> Result<()> {
         let name = format!("{}-import", node.name());
         Some(std::thread::spawn(move || import_loop(&name, s, &v, &i, d, st)))
     };
+    let ground_link = cfg.ground_link.clone().map(|g| {
+        let (s, v, st, name) = (session.clone(), vehicle.to_string(), stop.clone(), format!("{}-groundlink", node.name()));
+        let station = session.zid().to_string();
+        std::thread::spawn(move || crate::ground_link::run(s, &name, &v, &station, &g, st))
+    });
     let result = export_loop(node, &session, vehicle, &cfg.export);
     stop.store(true, Ordering::Relaxed);
+    if let Some(h) = ground_link {
+        match h.join() {
+            Ok(r) => r?,
+            Err(_) => anyhow::bail!("ground link thread panicked"),
+        }
+    }
     if let Some(h) = importer {
         match h.join() {
             Ok(r) => r?,
@@ -83,19 +94,7 @@ fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports
         let mut outlets = Vec::new();
         for (export, spec) in resolved {
             subs.push(node.bus().raw_subscriber(&spec)?);
-            let (cc, prio) = match spec.class {
-                // Frames: drop under congestion so a slow link never stalls the pipeline.
-                TopicClass::Frame => (CongestionControl::Drop, Priority::DataLow),
-                TopicClass::State => (CongestionControl::Block, Priority::Data),
-                TopicClass::Command => (CongestionControl::Block, Priority::InteractiveHigh),
-            };
-            let publisher = session
-                .declare_publisher(crate::key(vehicle, &spec.name))
-                .congestion_control(cc)
-                .priority(prio)
-                .express(spec.class == TopicClass::Command)
-                .wait()
-                .map_err(|e| anyhow::anyhow!("declaring zenoh publisher for {}: {e}", spec.name))?;
+            let publisher = declare_publisher(session, vehicle, &spec)?;
             outlets.push(Outlet { export, spec, publisher, last_sent: None });
         }
         let inputs: Vec<&dyn Input> = subs.iter().map(|s| s as &dyn Input).collect();
@@ -130,6 +129,24 @@ fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports
     }
 }
 
+/// The zenoh publisher of `spec` for `vehicle`, with its class's QoS (what every sender on the
+/// link uses: the bridge, and `vnav bench link`'s ground probe).
+pub fn declare_publisher(session: &zenoh::Session, vehicle: &str, spec: &TopicSpec) -> Result<zenoh::pubsub::Publisher<'static>> {
+    let (cc, prio) = match spec.class {
+        // Frames: drop under congestion so a slow link never stalls the pipeline.
+        TopicClass::Frame => (CongestionControl::Drop, Priority::DataLow),
+        TopicClass::State => (CongestionControl::Block, Priority::Data),
+        TopicClass::Command => (CongestionControl::Block, Priority::InteractiveHigh),
+    };
+    session
+        .declare_publisher(crate::key(vehicle, &spec.name))
+        .congestion_control(cc)
+        .priority(prio)
+        .express(spec.class == TopicClass::Command)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring zenoh publisher for {}: {e}", spec.name))
+}
+
 /// Sends one local sample over the link, compressing frames as configured.
 fn forward(outlet: &mut Outlet, bytes: &[u8]) -> Result<()> {
     if outlet.export.max_rate_hz > 0.0 {
@@ -139,9 +156,10 @@ fn forward(outlet: &mut Outlet, bytes: &[u8]) -> Result<()> {
         }
     }
     let e = &outlet.export;
-    let payload: Vec<u8> = if outlet.spec.class == TopicClass::Frame && (e.downscale > 1 || e.jpeg_quality.is_some()) {
+    let payload: Vec<u8> = if outlet.spec.class == TopicClass::Frame && (e.downscale > 1 || e.max_width.is_some() || e.jpeg_quality.is_some()) {
         let (env, h, px) = decode_frame(bytes)?;
-        let (h, px) = if e.downscale > 1 { compress::downscale(&h, px, e.downscale) } else { (h, px.to_vec()) };
+        let factor = e.factor_for(h.width);
+        let (h, px) = if factor > 1 { compress::downscale(&h, px, factor) } else { (h, px.to_vec()) };
         match e.jpeg_quality {
             Some(q) => compress::to_jpeg_message(&h, &px, q, env.sent_ns)?,
             None => encode_frame(&h, &px, env.sent_ns),
@@ -154,8 +172,8 @@ fn forward(outlet: &mut Outlet, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// What the link delivered, checked and ready for the local bus.
-fn check_incoming(spec: &TopicSpec, bytes: &[u8]) -> Result<Vec<u8>> {
+/// What the link delivered, checked and ready for the local bus (frames back to raw pixels).
+pub fn check_incoming(spec: &TopicSpec, bytes: &[u8]) -> Result<Vec<u8>> {
     let (env, _) = Envelope::parse(bytes)?;
     env.expect(spec.schema, spec.version)?;
     if spec.class == TopicClass::Frame {

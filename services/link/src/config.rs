@@ -27,6 +27,10 @@ pub struct LinkConfig {
     /// Mutual TLS for the link (issue: secured link).
     #[serde(default)]
     pub tls: Option<Tls>,
+    /// The ground station's heartbeat: sent (ground) or watched (vehicle), see
+    /// [`crate::ground_link`].
+    #[serde(default)]
+    pub ground_link: Option<crate::ground_link::GroundLinkConfig>,
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -43,6 +47,18 @@ pub struct Export {
     /// At most this many messages per second over the link (0 = all).
     #[serde(default)]
     pub max_rate_hz: f64,
+    /// Frames only: downscale further (by an integer factor) until the width is at most
+    /// this, so one link config serves a 640 px and a 320 px camera alike.
+    #[serde(default)]
+    pub max_width: Option<u32>,
+}
+
+impl Export {
+    /// The downscale factor for a frame `width` pixels wide.
+    pub fn factor_for(&self, width: u32) -> u32 {
+        let fit = self.max_width.map(|m| width.div_ceil(m.max(1))).unwrap_or(1);
+        self.downscale.max(fit).max(1)
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -62,7 +78,7 @@ fn one() -> u32 {
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None }
+        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None, ground_link: None }
     }
 }
 
@@ -79,9 +95,15 @@ impl LinkConfig {
         if !["peer", "client", "router"].contains(&self.mode.as_str()) {
             bail!("link mode {:?} must be peer, client or router", self.mode);
         }
+        if let Some(g) = &self.ground_link {
+            g.validate()?;
+        }
         for e in &self.export {
             if e.downscale == 0 {
                 bail!("export {}: downscale must be ≥ 1", e.topic);
+            }
+            if e.max_width.is_some_and(|w| w < 16) {
+                bail!("export {}: max_width must be ≥ 16", e.topic);
             }
             if let Some(q) = e.jpeg_quality {
                 if !(1..=100).contains(&q) {
@@ -176,7 +198,7 @@ mod tests {
     #[test]
     fn refuses_echo_and_bad_values() {
         let mut c = LinkConfig { import: vec!["health/*".into()], ..Default::default() };
-        c.export.push(Export { topic: "health/vo".into(), downscale: 1, jpeg_quality: None, max_rate_hz: 0.0 });
+        c.export.push(Export { topic: "health/vo".into(), downscale: 1, jpeg_quality: None, max_rate_hz: 0.0, max_width: None });
         assert!(c.validate().is_err());
         c.import.clear();
         c.export[0].jpeg_quality = Some(0);
@@ -184,6 +206,14 @@ mod tests {
         c.export[0].jpeg_quality = None;
         c.mode = "satellite".into();
         assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn max_width_picks_the_factor_per_frame() {
+        let e = Export { topic: "camera/down/frame".into(), downscale: 1, jpeg_quality: Some(80), max_rate_hz: 0.0, max_width: Some(320) };
+        assert_eq!((e.factor_for(640), e.factor_for(320), e.factor_for(1280), e.factor_for(700)), (2, 1, 4, 3));
+        assert_eq!(Export { downscale: 2, ..e.clone() }.factor_for(320), 2, "downscale is a minimum");
+        assert_eq!(Export { max_width: None, ..e }.factor_for(640), 1);
     }
 
     #[test]

@@ -13,6 +13,7 @@
 pub mod bridge;
 pub mod compress;
 pub mod config;
+pub mod ground_link;
 pub mod remote;
 
 pub use config::LinkConfig;

@@ -111,6 +111,11 @@ struct ServiceConfig {
     asset_dir: Option<PathBuf>,
     calib_dir: Option<PathBuf>,
     duration_s: Option<f64>,
+    /// Lock-step over a lossy link (a split setup): the longest one instant waits for its
+    /// answers (s) before the next one runs, so a frame or an answer lost on the link costs this
+    /// much and no more; a consumer silent for the scenario's `clock.timeout_s` is still counted
+    /// absent. Unset: an instant waits up to `clock.timeout_s` (one host, nothing is lost).
+    lockstep_answer_timeout_s: Option<f64>,
 }
 
 struct Camera {
@@ -157,6 +162,8 @@ struct ConsumerState {
     /// Messages received so far.
     received: u64,
     absent: bool,
+    /// When it last published (wall clock).
+    heard_at: Option<Instant>,
 }
 
 struct Wait {
@@ -461,6 +468,13 @@ fn main() -> Result<()> {
     };
 
     let timeout = Duration::from_secs_f64(scenario.clock.timeout_s);
+    let answer_timeout = match cfg.lockstep_answer_timeout_s {
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t).min(timeout)),
+        Some(t) => bail!("lockstep_answer_timeout_s = {t} must be > 0"),
+        None => None,
+    };
+    let mut unanswered_instants = 0u64;
+    let mut unanswered_log = vnav_bus::clock::LogLimiter::new(Duration::from_secs(5));
     let mut states = vec![ConsumerState::default(); consumers.len()];
     let mut wait: Option<Wait> = None;
     // Bus inputs; index i of an input event is `bus_consumer[i]` in `consumers`.
@@ -501,6 +515,7 @@ fn main() -> Result<()> {
                 }
                 Answer::Setpoint => {}
             }
+            st.heard_at = Some(Instant::now());
             if was_absent && st.received > 0 {
                 st.absent = false;
                 tracing::info!(topic = %consumers[i].topic, "lock-step consumer is back");
@@ -526,6 +541,9 @@ fn main() -> Result<()> {
                     st.absent = false;
                     tracing::info!(topic = %c.topic, "lock-step consumer is back");
                 }
+                if setpoints > st.received {
+                    st.heard_at = Some(Instant::now());
+                }
                 st.received = setpoints;
             }
         }
@@ -542,6 +560,21 @@ fn main() -> Result<()> {
                 if Instant::now() < w.deadline {
                     return Ok(Flow::Continue);
                 }
+                // Over a lossy link: a consumer heard from lately lost this instant's frame or
+                // answer on the way; go on to the next instant and keep waiting for it there.
+                if let Some(a) = answer_timeout {
+                    let silent = |i: usize| states[i].heard_at.is_none_or(|t| t.elapsed() >= timeout);
+                    let lost: Vec<&str> = w.pending.iter().filter(|&&(i, _)| !silent(i)).map(|&(i, _)| consumers[i].topic.as_str()).collect();
+                    if !lost.is_empty() {
+                        unanswered_instants += 1;
+                        if let Some(suppressed) = unanswered_log.allow() {
+                            tracing::warn!(seq = w.seq, suppressed, total = unanswered_instants, "lock-step: no answer within {:.2} s from {lost:?} (lost on the link?): going on", a.as_secs_f64());
+                        }
+                    }
+                    w.pending.retain(|&(i, _)| silent(i));
+                }
+            }
+            if !w.pending.is_empty() {
                 let late: Vec<&str> = w.pending.iter().map(|&(i, _)| consumers[i].topic.as_str()).collect();
                 tracing::warn!(seq = w.seq, "lock-step: no answer within {:.1} s from {late:?}; not waiting for them until they publish", timeout.as_secs_f64());
                 for &(i, _) in &w.pending {
@@ -573,7 +606,7 @@ fn main() -> Result<()> {
                 .map(|(i, _)| (i, states[i].received))
                 .collect();
             if !pending.is_empty() {
-                wait = Some(Wait { seq, deadline: Instant::now() + timeout, pending });
+                wait = Some(Wait { seq, deadline: Instant::now() + answer_timeout.unwrap_or(timeout), pending });
                 break;
             }
         }
@@ -587,6 +620,7 @@ fn main() -> Result<()> {
         speed = simt / wall.max(1e-9),
         frames = ?s.cameras.iter().map(|c| (c.which, c.frames)).collect::<Vec<_>>(),
         overruns = s.overruns,
+        unanswered_instants,
         mavlink = ?s.link.stats(),
         "stopped"
     );

@@ -56,6 +56,8 @@ fn fly_options(lockstep: bool, out: PathBuf, i: usize) -> Result<fly::Options> {
         mavlink_port: Some(free_port_udp()?),
         link_port: Some(free_port_tcp()?),
         vehicle: Some(format!("bm{}x{i}", std::process::id())),
+        setup: None,
+        split: None,
     })
 }
 

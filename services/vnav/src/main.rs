@@ -2,6 +2,7 @@
 //! and replay, benchmark.
 
 mod bench_bus;
+mod bench_link;
 mod bench_vo;
 mod eval_vo;
 mod features;
@@ -62,9 +63,27 @@ enum Cmd {
         /// UDP port of the simulator ↔ gateway MAVLink link (default: the setup's).
         #[arg(long)]
         mavlink_port: Option<u16>,
-        /// The bridge's zenoh listen port (default: the setup's).
+        /// The bridge's zenoh listen port (default: the setup's; a split's: 7447).
         #[arg(long)]
         link_port: Option<u16>,
+        /// The setup instead of the mission's (with --ground: the drone's side).
+        #[arg(long)]
+        setup: Option<PathBuf>,
+        /// A split flight: the ground PC's deploy file, run as a second host (its own bus),
+        /// the drone's and the ground's bridges meeting over zenoh.
+        #[arg(long)]
+        ground: Option<PathBuf>,
+        /// With --ground: run the drone's and the ground's services in these network
+        /// namespaces (DRONE,GROUND).
+        #[arg(long)]
+        netns: Option<String>,
+        /// With --ground: the drone's address as the ground reaches it.
+        #[arg(long, default_value = "127.0.0.1")]
+        drone_address: String,
+        /// With --ground: the ground's bridge connects here (HOST:PORT, a relay on the ground
+        /// host) instead of the drone's address.
+        #[arg(long)]
+        link_via: Option<String>,
     },
     /// Attach read-only to topics, here or across the link.
     Topic {
@@ -154,6 +173,14 @@ enum Cmd {
     Bench {
         #[command(subcommand)]
         what: BenchCmd,
+    },
+    /// The ground side of `vnav bench link` (run by it inside the ground's network namespace).
+    #[command(hide = true)]
+    BenchLinkProbe {
+        #[arg(long)]
+        connect: String,
+        #[arg(long)]
+        seconds: f64,
     },
     #[command(hide = true)]
     BenchPeer {
@@ -356,6 +383,22 @@ enum BenchCmd {
         #[arg(long, default_value_t = 300)]
         samples: usize,
     },
+    /// The seed's split over a Wi-Fi-like link (two network namespaces, clean and tc netem):
+    /// frame rate and latency per camera on the ground, command latency ground → drone,
+    /// bandwidth per topic. Needs root.
+    Link {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Seconds measured per link condition.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// The drone's setup (its simulator's scenario).
+        #[arg(long, default_value = "deploy/drone-seed.toml")]
+        setup: PathBuf,
+        /// The drone's link config.
+        #[arg(long, default_value = "deploy/link/drone-seed.toml")]
+        link: PathBuf,
+    },
 }
 
 fn main() -> Result<()> {
@@ -369,10 +412,21 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port } => {
+        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via } => {
             // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
             let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
-            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle })?;
+            let split = match ground {
+                Some(ground) => Some(fly::split::Split {
+                    ground,
+                    netns: netns.as_deref().map(fly::split::Split::parse_netns).transpose()?,
+                    drone_address,
+                    port: link_port.unwrap_or(7447),
+                    via: link_via,
+                }),
+                None if netns.is_some() => anyhow::bail!("--netns needs --ground (a split flight)"),
+                None => None,
+            };
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split })?;
             if !s.success {
                 std::process::exit(2);
             }
@@ -418,6 +472,15 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
+        Cmd::Bench { what: BenchCmd::Link { json, seconds, setup, link } } => {
+            let r = bench_link::run(&bench_link::Options { seconds, setup, link, vehicle: format!("benchlink{}", std::process::id()) })?;
+            bench_link::print_table(&r);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&bench_link::json_layout(&r))?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::BenchLinkProbe { connect, seconds } => bench_link::probe(v, &connect, seconds)?,
         Cmd::Bench { what: BenchCmd::Bus { json, samples } } => {
             let r = bench_bus::run(&bench_bus::Options { samples, vehicle: format!("bench{}", std::process::id()) })?;
             bench_bus::print_table(&r);

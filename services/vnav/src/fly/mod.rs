@@ -17,6 +17,7 @@
 pub mod flight;
 pub mod mission;
 mod plot;
+pub mod split;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -42,6 +43,10 @@ pub struct Options {
     pub link_port: Option<u16>,
     /// The vehicle name (bus domain) instead of the setup's.
     pub vehicle: Option<String>,
+    /// The setup instead of the mission's (the drone side of a split).
+    pub setup: Option<PathBuf>,
+    /// Fly with the ground PC as a second host (see [`split`]).
+    pub split: Option<split::Split>,
 }
 
 /// Waiting this long (wall) for the services to come up is a failure.
@@ -59,10 +64,17 @@ pub fn run(o: &Options) -> Result<Summary> {
 /// Flies `mission` (paths relative to `root`, or absolute) with `o`'s options (its `mission`
 /// path is not used): the summary and the log.
 pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
-    let setup_path = root.join(&mission.setup);
-    let deploy = DeployFile::load(&setup_path)?;
-    let deploy = mission::derive_setup(deploy, mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port })
+    let setup_path = root.join(o.setup.as_ref().unwrap_or(&mission.setup));
+    let mut deploy = DeployFile::load(&setup_path)?;
+    if let Some(sp) = &o.split {
+        deploy = split::merge(deploy, DeployFile::load(&root.join(&sp.ground))?, sp)?;
+    }
+    let link_port = if o.split.is_some() { None } else { o.link_port };
+    let mut deploy = mission::derive_setup(deploy, mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port })
         .with_context(|| format!("setup {}", setup_path.display()))?;
+    if let Some(ns) = o.split.as_ref().and_then(|sp| sp.netns.as_ref()) {
+        deploy = split::into_netns(deploy, ns);
+    }
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
@@ -72,7 +84,6 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     };
     let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let mut deploy = deploy;
     if let Some(v) = &o.vehicle {
         deploy.deploy.vehicle = v.clone();
     }

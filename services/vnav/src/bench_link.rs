@@ -1,0 +1,407 @@
+//! `vnav bench link`: the seed's split over a Wi-Fi-like link, measured. Two hosts are two
+//! network namespaces joined by a veth pair: the drone (the simulator in real time, standing
+//! in for the camera, and its bridge with `deploy/link/drone-seed.toml`) and the ground PC (a
+//! probe that is what the ground's bridge is to the link: a zenoh peer connecting to the
+//! drone, taking every topic and turning the JPEG frames back into pixels; it sends
+//! `controller/command` at 30 Hz with the QoS the bridge gives commands). Once over a clean
+//! veth, once as Wi-Fi: 5 % loss, 30 ± 10 ms, 10 Mbit/s on both ends (`tc netem`; where the
+//! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do).
+//!
+//! Figures: frames per second and latency (exposure → decoded on the ground) per camera,
+//! command latency ground → the drone's bus (where the gateway takes it), bandwidth per topic
+//! on the link (bytes as they travel, JPEG for frames). CLOCK_MONOTONIC is one clock for both
+//! namespaces, so the latencies are differences of stamps. Run as root (namespaces, tc).
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+use vnav_bus::clock::monotonic_ns;
+use vnav_schemas::frame::decode_frame;
+use vnav_schemas::{ControllerCommand, Stamp, TopicClass, topics};
+use zenoh::Wait;
+
+use crate::launch::resolve_command;
+use crate::stats::quantile;
+
+pub struct Options {
+    /// Seconds measured per condition (after the link is up and 2 s of warm-up).
+    pub seconds: f64,
+    /// The drone's deploy file (its sim's scenario) and link config.
+    pub setup: PathBuf,
+    pub link: PathBuf,
+    pub vehicle: String,
+}
+
+/// The link conditions, in the JSON's keys.
+const CONDITIONS: [(&str, Option<Impair>); 2] = [("clean", None), ("netem", Some(Impair { loss_pct: 5.0, delay_ms: 30, jitter_ms: 10, rate_mbit: 10 }))];
+
+#[derive(Clone, Copy, Debug)]
+struct Impair {
+    loss_pct: f64,
+    delay_ms: u64,
+    jitter_ms: u64,
+    rate_mbit: u64,
+}
+
+fn sh(args: &[&str]) -> Result<()> {
+    let o = Command::new(args[0]).args(&args[1..]).output().with_context(|| format!("running {}", args.join(" ")))?;
+    if !o.status.success() {
+        bail!("{}: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim());
+    }
+    Ok(())
+}
+
+/// Two network namespaces joined by veth, removed on drop.
+struct Hosts {
+    drone: String,
+    ground: String,
+    drone_addr: String,
+    devs: [String; 2],
+}
+
+impl Hosts {
+    fn create() -> Result<Hosts> {
+        let id = std::process::id() % 200 + 20;
+        let h = Hosts {
+            drone: format!("vnbld{id}"),
+            ground: format!("vnblg{id}"),
+            drone_addr: format!("10.214.{id}.1"),
+            devs: [format!("vbld{id}"), format!("vblg{id}")],
+        };
+        for ns in [&h.drone, &h.ground] {
+            let _ = sh(&["ip", "netns", "del", ns]);
+            sh(&["ip", "netns", "add", ns]).context("making a network namespace (vnav bench link runs as root)")?;
+        }
+        sh(&["ip", "link", "add", &h.devs[0], "netns", &h.drone, "type", "veth", "peer", "name", &h.devs[1], "netns", &h.ground])?;
+        for (ns, dev, addr) in [(&h.drone, &h.devs[0], h.drone_addr.clone()), (&h.ground, &h.devs[1], format!("10.214.{id}.2"))] {
+            sh(&["ip", "-n", ns, "addr", "add", &format!("{addr}/24"), "dev", dev])?;
+            sh(&["ip", "-n", ns, "link", "set", dev, "up"])?;
+            sh(&["ip", "-n", ns, "link", "set", "lo", "up"])?;
+        }
+        Ok(h)
+    }
+
+    /// The Wi-Fi condition: tc netem on both ends; without netem in the kernel, the loss by
+    /// iptables' statistic match, the rate by tc tbf, and the delay by a delay proxy on the
+    /// ground (`vnav-testpeer delay-proxy`, as the system tests do): returns (delay, jitter)
+    /// for that proxy then.
+    fn impair(&self, i: Impair) -> Result<Option<(u64, u64)>> {
+        let netem = [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])].iter().try_for_each(|(ns, dev)| {
+            sh(&[
+                "ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "delay", &format!("{}ms", i.delay_ms),
+                &format!("{}ms", i.jitter_ms), "loss", &format!("{}%", i.loss_pct), "rate", &format!("{}mbit", i.rate_mbit),
+            ])
+        });
+        if netem.is_ok() {
+            return Ok(None);
+        }
+        for (ns, dev) in [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])] {
+            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", "400ms"])?;
+            sh(&[
+                "ip", "netns", "exec", ns, "iptables", "-A", "INPUT", "-i", dev, "-m", "statistic", "--mode", "random", "--probability",
+                &format!("{}", i.loss_pct / 100.0), "-j", "DROP",
+            ])?;
+        }
+        eprintln!("bench link: no tc netem here; loss by iptables, rate by tc tbf, delay by a delay proxy on the ground");
+        Ok(Some((i.delay_ms, i.jitter_ms)))
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        let _ = sh(&["ip", "netns", "del", &self.drone]);
+        let _ = sh(&["ip", "netns", "del", &self.ground]);
+    }
+}
+
+/// A child stopped (SIGTERM, then SIGKILL) on drop.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn in_netns(ns: &str, binary: &Path) -> Command {
+    let mut c = Command::new("ip");
+    c.args(["netns", "exec", ns]).arg(binary);
+    c
+}
+
+/// The scenario the drone's setup flies (its sim's `--scenario`).
+fn scenario_of(setup: &Path) -> Result<String> {
+    let d = crate::launch::DeployFile::load(setup)?;
+    let sim = d.services.iter().find(|s| s.command.ends_with("vnav-sim")).with_context(|| format!("{} runs no vnav-sim", setup.display()))?;
+    let i = sim.args.iter().position(|a| a == "--scenario").with_context(|| format!("{}: the sim has no --scenario", setup.display()))?;
+    sim.args.get(i + 1).cloned().context("--scenario without a value")
+}
+
+pub fn run(o: &Options) -> Result<Value> {
+    let root = crate::launch::project_root(&o.setup);
+    let scenario = scenario_of(&o.setup)?;
+    let mut out = serde_json::Map::new();
+    for (name, impair) in CONDITIONS {
+        eprintln!("bench link: {name} link{}", impair.map(|i| format!(" ({}% loss, {}±{} ms, {} Mbit/s)", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit)).unwrap_or_default());
+        out.insert(name.to_string(), one_condition(o, &root, &scenario, impair)?);
+    }
+    Ok(Value::Object(out))
+}
+
+fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair>) -> Result<Value> {
+    let hosts = Hosts::create()?;
+    let proxy_delay = match impair {
+        Some(i) => hosts.impair(i)?,
+        None => None,
+    };
+    let run_dir = std::env::temp_dir().join(format!("vnav-bench-link-{}", std::process::id()));
+    let quiet = |c: &mut Command| {
+        c.current_dir(root).env("VNAV_VEHICLE", &o.vehicle).env("VNAV_RUN_DIR", &run_dir).env("RUST_LOG", "warn").stdin(Stdio::null()).stdout(Stdio::null());
+    };
+    // The drone: the camera (the simulator, real time) and its bridge.
+    let mut c = in_netns(&hosts.drone, &resolve_command("vnav-sim"));
+    c.args(["--scenario", scenario, "--clock", "realtime", "--mavlink", "udpin:127.0.0.1:14540"]);
+    quiet(&mut c);
+    let _sim = Proc(c.spawn().context("starting vnav-sim")?);
+    let endpoint = format!("tcp/{}:7447", hosts.drone_addr);
+    let mut c = in_netns(&hosts.drone, &resolve_command("vnav-bridge"));
+    quiet(&mut c);
+    c.env("VNAV_CONFIG", root.join(&o.link)).env(vnav_bus::config::OVERRIDES_ENV, format!("link = {{ listen = [\"{endpoint}\"] }}"));
+    let _bridge = Proc(c.spawn().context("starting vnav-bridge")?);
+
+    // The gateway's side of the commands: the drone's bus.
+    let node = vnav_bus::Node::with(&format!("benchlink{}", std::process::id()), &o.vehicle, None, 0)?;
+    let commands = node.subscribe(&topics::CONTROLLER_COMMAND)?;
+    let down = node.subscribe_frames(&topics::CAMERA_DOWN)?;
+
+    // The ground: the probe, in the ground's namespace (through the delay proxy when netem is missing).
+    let mut _proxy = None;
+    let connect = match proxy_delay {
+        None => endpoint.clone(),
+        Some((d, j)) => {
+            let mut c = in_netns(&hosts.ground, &resolve_command("vnav-testpeer"));
+            c.args(["delay-proxy", "127.0.0.1:17447", &format!("{}:7447", hosts.drone_addr), &d.to_string(), &j.to_string()]);
+            quiet(&mut c);
+            _proxy = Some(Proc(c.spawn().context("starting the delay proxy (vnav-testpeer, built with the workspace's binaries)")?));
+            "tcp/127.0.0.1:17447".to_string()
+        }
+    };
+    let exe = std::env::current_exe()?;
+    let mut c = in_netns(&hosts.ground, &exe);
+    c.args(["bench-link-probe", "--connect", &connect, "--seconds", &o.seconds.to_string()]);
+    c.current_dir(root).env("VNAV_VEHICLE", &o.vehicle).env("RUST_LOG", "warn").stdin(Stdio::null()).stdout(Stdio::piped());
+    let mut probe = c.spawn().context("starting the ground probe")?;
+    let stdout = probe.stdout.take().context("probe stdout")?;
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    let probe = Proc(probe);
+    let mut latencies = Vec::new();
+    let mut source_frames = 0u64;
+    let (mut measuring_since, mut result) = (None::<Instant>, None);
+    let deadline = Instant::now() + Duration::from_secs_f64(o.seconds + 90.0);
+    while result.is_none() && Instant::now() < deadline {
+        while let Some(cmd) = commands.recv()? {
+            let now = monotonic_ns();
+            latencies.push(now.saturating_sub(cmd.stamp.stamp_ns) as f64 * 1e-6);
+            measuring_since.get_or_insert_with(Instant::now);
+        }
+        while let Some(f) = down.recv()? {
+            if measuring_since.is_some() {
+                source_frames += 1;
+            }
+            drop(f);
+        }
+        match rx.try_recv() {
+            Ok(line) if line.starts_with('{') => result = Some(serde_json::from_str::<Value>(&line)?),
+            Ok(_) | Err(mpsc::TryRecvError::Empty) => std::thread::sleep(Duration::from_millis(2)),
+            Err(mpsc::TryRecvError::Disconnected) => bail!("the ground probe ended without figures"),
+        }
+    }
+    drop(probe);
+    let mut r = result.context("the ground probe did not finish in time")?;
+    let source_fps = measuring_since.map(|t| source_frames as f64 / t.elapsed().as_secs_f64().max(1e-9)).unwrap_or(0.0);
+    let _ = std::fs::remove_dir_all(&run_dir);
+    if latencies.is_empty() {
+        bail!("no command crossed the link");
+    }
+    let obj = r.as_object_mut().context("probe figures")?;
+    obj.insert("command_latency_ms_p50".into(), json!(quantile(&latencies, 0.5)));
+    obj.insert("command_latency_ms_p99".into(), json!(quantile(&latencies, 0.99)));
+    obj.insert("commands_received".into(), json!(latencies.len()));
+    obj.insert("camera_down_source_fps".into(), json!(source_fps));
+    Ok(r)
+}
+
+/// The issue's layout: per condition the five figures, nothing else.
+pub fn json_layout(r: &Value) -> Value {
+    let mut out = serde_json::Map::new();
+    for (name, _) in CONDITIONS {
+        let c = &r[name];
+        out.insert(
+            name.into(),
+            json!({
+                "camera_down_fps": c["camera_down_fps"],
+                "camera_front_fps": c["camera_front_fps"],
+                "command_latency_ms_p50": c["command_latency_ms_p50"],
+                "command_latency_ms_p99": c["command_latency_ms_p99"],
+                "bandwidth_kbit": c["bandwidth_kbit"],
+            }),
+        );
+    }
+    Value::Object(out)
+}
+
+pub fn print_table(r: &Value) {
+    let f = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
+    println!("| figure | clean | netem (5 % loss, 30±10 ms, 10 Mbit/s) | target (netem) |");
+    println!("|---|---|---|---|");
+    let row = |label: &str, key: &str, target: &str| println!("| {label} | {} | {} | {target} |", f(&r["clean"][key]), f(&r["netem"][key]));
+    row("downward camera on the ground (frames/s)", "camera_down_fps", "≥ 15");
+    row("downward camera at the source (frames/s)", "camera_down_source_fps", "");
+    row("downward frame latency p50 (ms)", "camera_down_latency_ms_p50", "");
+    row("downward frame latency p99 (ms)", "camera_down_latency_ms_p99", "");
+    row("frontal camera on the ground (frames/s)", "camera_front_fps", "");
+    row("frontal frame latency p50 (ms)", "camera_front_latency_ms_p50", "");
+    row("command latency ground → drone bus p50 (ms)", "command_latency_ms_p50", "");
+    row("command latency ground → drone bus p99 (ms)", "command_latency_ms_p99", "≤ 100");
+    let mut topics: Vec<String> = Vec::new();
+    for c in ["clean", "netem"] {
+        if let Some(m) = r[c]["bandwidth_kbit"].as_object() {
+            topics.extend(m.keys().filter(|k| !topics.contains(k)).cloned().collect::<Vec<_>>());
+        }
+    }
+    topics.sort();
+    for t in topics {
+        println!("| bandwidth {t} (kbit/s) | {} | {} | |", f(&r["clean"]["bandwidth_kbit"][&t]), f(&r["netem"]["bandwidth_kbit"][&t]));
+    }
+}
+
+/// Per-topic tally of what the ground receives.
+#[derive(Default)]
+struct Tally {
+    bytes: u64,
+    messages: u64,
+    latencies_ms: Vec<f64>,
+}
+
+/// `vnav bench-link-probe`: the ground side (see the module docs). Prints one JSON line.
+pub fn probe(vehicle: &str, connect: &str, seconds: f64) -> Result<()> {
+    let cfg = vnav_link::LinkConfig { mode: "peer".into(), connect: vec![connect.to_string()], ..Default::default() };
+    let session = zenoh::open(cfg.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    let (tx, rx) = mpsc::sync_channel::<(String, Vec<u8>)>(4096);
+    let _sub = session
+        .declare_subscriber(vnav_link::key(vehicle, "**"))
+        .callback(move |s| {
+            let _ = tx.try_send((s.key_expr().to_string(), s.payload().to_bytes().into_owned()));
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing: {e}"))?;
+    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, &topics::CONTROLLER_COMMAND.spec)?;
+    // Up: the first frame from the drone; then 2 s of warm-up; then the measurement.
+    let up_deadline = Instant::now() + Duration::from_secs(60);
+    let mut up = None;
+    let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
+    let mut window: Option<Instant> = None;
+    let mut seq = 0;
+    let mut next_cmd = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(2)) {
+            Ok((key, bytes)) => {
+                let now = monotonic_ns();
+                let Some(topic) = vnav_link::topic_of_key(vehicle, &key) else { continue };
+                let Some(spec) = topics::spec_by_name(topic) else { continue };
+                if spec.class == TopicClass::Frame {
+                    up.get_or_insert_with(Instant::now);
+                }
+                if window.is_none() {
+                    continue;
+                }
+                let t = tallies.entry(topic.to_string()).or_default();
+                t.bytes += bytes.len() as u64;
+                t.messages += 1;
+                if spec.class == TopicClass::Frame {
+                    // As the ground's bridge does: check, and the JPEG back to pixels.
+                    let raw = vnav_link::bridge::check_incoming(&spec, &bytes)?;
+                    let (_, h, _) = decode_frame(&raw)?;
+                    t.latencies_ms.push(monotonic_ns().max(now).saturating_sub(h.stamp_ns) as f64 * 1e-6);
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => bail!("zenoh subscriber closed"),
+        }
+        match (up, window) {
+            (None, _) if Instant::now() > up_deadline => bail!("no frame from the drone at {connect} within 60 s"),
+            (Some(t), None) if t.elapsed() >= Duration::from_secs(2) => window = Some(Instant::now()),
+            (_, Some(w)) if w.elapsed().as_secs_f64() >= seconds => break,
+            _ => {}
+        }
+        if window.is_some() && Instant::now() >= next_cmd {
+            seq += 1;
+            let cmd = ControllerCommand { stamp: Stamp { seq, stamp_ns: monotonic_ns() }, ..Default::default() };
+            publisher.put(vnav_schemas::encode(&cmd, monotonic_ns())).wait().map_err(|e| anyhow::anyhow!("zenoh put: {e}"))?;
+            next_cmd += Duration::from_millis(33);
+        }
+    }
+    let secs = window.map(|w| w.elapsed().as_secs_f64()).unwrap_or(seconds);
+    let fps = |t: &str| tallies.get(t).map(|x| x.messages as f64 / secs).unwrap_or(0.0);
+    let lat = |t: &str, q: f64| tallies.get(t).map(|x| quantile(&x.latencies_ms, q)).filter(|v| v.is_finite());
+    let bandwidth: BTreeMap<&String, f64> = tallies.iter().map(|(k, t)| (k, t.bytes as f64 * 8.0 / 1000.0 / secs)).collect();
+    let r = json!({
+        "camera_down_fps": fps("camera/down/frame"),
+        "camera_front_fps": fps("camera/front/frame"),
+        "camera_down_latency_ms_p50": lat("camera/down/frame", 0.5),
+        "camera_down_latency_ms_p99": lat("camera/down/frame", 0.99),
+        "camera_front_latency_ms_p50": lat("camera/front/frame", 0.5),
+        "bandwidth_kbit": bandwidth,
+        "commands_sent": seq,
+        "seconds": secs,
+    });
+    println!("{r}");
+    let _ = session.close().wait();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_json_has_exactly_the_issues_layout() {
+        let one = json!({"camera_down_fps": 29.5, "camera_front_fps": 14.8, "command_latency_ms_p50": 31.0, "command_latency_ms_p99": 60.0,
+            "bandwidth_kbit": {"camera/down/frame": 2900.0}, "commands_sent": 300, "camera_down_latency_ms_p50": 40.0});
+        let j = json_layout(&json!({"clean": one, "netem": one}));
+        let keys: Vec<&String> = j.as_object().unwrap().keys().collect();
+        assert_eq!(keys, ["clean", "netem"]);
+        let mut k: Vec<&String> = j["netem"].as_object().unwrap().keys().collect();
+        k.sort();
+        assert_eq!(k, ["bandwidth_kbit", "camera_down_fps", "camera_front_fps", "command_latency_ms_p50", "command_latency_ms_p99"]);
+        assert_eq!(j["clean"]["bandwidth_kbit"]["camera/down/frame"], 2900.0);
+    }
+
+    #[test]
+    fn the_scenario_comes_from_the_drones_setup() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/drone-seed.toml");
+        assert!(scenario_of(&p).unwrap().ends_with(".toml"));
+        assert!(scenario_of(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/ground-seed.toml")).is_err(), "no sim on the ground");
+    }
+}
