@@ -2,12 +2,15 @@
 
 mod bus;
 mod camera;
+mod faults;
 mod fly;
+mod ground;
 mod launch;
 mod link;
 mod obstacle;
 mod planning;
 mod records;
+mod security;
 mod sim;
 mod split;
 mod vo;

@@ -143,6 +143,10 @@ pub struct GatewayConfig {
     pub send_vision: bool,
     /// The ground link lost (`link/ground`): hold, then return or land (see `link_loss`).
     pub link_loss: crate::link_loss::LinkLossConfig,
+    /// Measurement tap (`vnav fly`, `vnav bench mission`): append one CSV row
+    /// `exposure_ns,wire_ns` (CLOCK_MONOTONIC) per controller command when its setpoint has
+    /// been written to the MAVLink link. Off when unset.
+    pub latency_log: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -213,6 +217,7 @@ impl Default for GatewayConfig {
             signing_allow_unsigned: false,
             send_vision: true,
             link_loss: Default::default(),
+            latency_log: None,
         }
     }
 }

@@ -15,7 +15,7 @@ use crate::telemetry::Telemetry;
 use crate::watchdog::{Supervision, Watchdog};
 use crate::GatewayError;
 use mavlink::dialects::ardupilotmega::{
-    self as apm, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType,
+    self as apm, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType,
     VISION_POSITION_ESTIMATE_DATA,
 };
 use mavlink::{MavHeader, MessageData};
@@ -27,8 +27,11 @@ use vnav_schemas::{
 /// Setpoints must have streamed this long before OFFBOARD / GUIDED_NOGPS is requested (PX4
 /// refuses OFFBOARD without a stream; 0.5 s is > 2 Hz × its 1 s check with margin).
 const STREAM_BEFORE_MODE_NS: u64 = 500_000_000;
-/// A new controller command goes out at once unless a setpoint left less than this ago.
+/// A new controller command goes out at once unless another command's setpoint left less
+/// than this ago (a burst: its newest goes out with the stream's next slot).
 const MIN_SETPOINT_GAP_NS: u64 = 5_000_000;
+/// How often a HEARTBEAT is asked for until the autopilot is found.
+const HEARTBEAT_REQUEST_PERIOD_NS: u64 = 200_000_000;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Level {
@@ -49,6 +52,10 @@ pub struct Report {
 pub struct Output {
     pub mav: Vec<MavMessage>,
     pub reports: Vec<Report>,
+    /// The data stamps (the stamp of the pose a command was computed from, i.e. the camera's
+    /// exposure) of the setpoints in `mav` sent for a fresh controller command: with the
+    /// time the bytes leave, the latency exposure → setpoint on the wire.
+    pub command_setpoints: Vec<u64>,
 }
 
 impl Output {
@@ -124,6 +131,10 @@ pub struct Gateway {
     watchdog: Watchdog,
     last_cmd: Option<ControllerCommand>,
     last_setpoint_ns: Option<u64>,
+    /// When a setpoint last went out for a fresh command (the burst coalescing).
+    last_command_setpoint_ns: Option<u64>,
+    /// The data stamp of the newest command whose setpoint has not gone out yet.
+    unsent_command: Option<u64>,
     next_setpoint_ns: Option<u64>,
     last_sent: Option<Sent>,
     stream_since: Option<u64>,
@@ -146,6 +157,7 @@ pub struct Gateway {
     paused_by_link: bool,
     /// The link is back: resume at the controller's next command.
     resume_on_command: bool,
+    next_heartbeat_request_ns: Option<u64>,
 }
 
 fn step_cmd(cmd: MavCmd, params: [f32; 7], what: String) -> Step {
@@ -172,6 +184,8 @@ impl Gateway {
             home_amsl: None,
             last_cmd: None,
             last_setpoint_ns: None,
+            last_command_setpoint_ns: None,
+            unsent_command: None,
             next_setpoint_ns: None,
             last_sent: None,
             stream_since: None,
@@ -188,6 +202,7 @@ impl Gateway {
             return_down: None,
             paused_by_link: false,
             resume_on_command: false,
+            next_heartbeat_request_ns: None,
         })
     }
 
@@ -283,7 +298,8 @@ impl Gateway {
                 }
             }
             MavMessage::GLOBAL_POSITION_INT(g) => {
-                self.home_amsl = Some((g.alt - g.relative_alt) as f64 / 1000.0);
+                // In f64: garbage (or a hostile peer) near i32::MIN/MAX must not overflow.
+                self.home_amsl = Some((g.alt as f64 - g.relative_alt as f64) / 1000.0);
             }
             m => {
                 if !self.telemetry.update(now_ns, m) {
@@ -360,7 +376,43 @@ impl Gateway {
             self.connected = true;
             out.info(format!("link to {} up", kind.name()));
             self.request_intervals();
+            self.take_up_a_flight(kind, hb, out);
         }
+    }
+
+    /// A gateway (re)started while the vehicle flies on our setpoints (the launcher restarted
+    /// it after a crash or kill -9): armed and in the mode our setpoints fly, it goes on
+    /// following the controller at once (Flying), so the setpoint stream resumes before the
+    /// autopilot's offboard timeout and the controller's landing is handed over as usual. No
+    /// arming, no take-off, no mode request.
+    fn take_up_a_flight(&mut self, kind: AutopilotKind, hb: &HEARTBEAT_DATA, out: &mut Output) {
+        let ours = match (kind, self.cfg.setpoint_type) {
+            (AutopilotKind::Px4, _) => WantedMode::Offboard,
+            (AutopilotKind::ArduCopter, SetpointType::Attitude) => WantedMode::GuidedNoGps,
+            (AutopilotKind::ArduCopter, SetpointType::Velocity) => WantedMode::Guided,
+        };
+        if self.phase == Phase::Idle && autopilot::is_armed(hb) && ours.is_shown_by(kind, hb.custom_mode) {
+            self.phase = Phase::Flying;
+            out.warn(format!("{} is armed and in {}: taking the flight up as it is (no arm, no take-off)", kind.name(), ours.name(kind)));
+        }
+    }
+
+    /// Until the autopilot is found: ask for its HEARTBEAT (MAV_CMD_REQUEST_MESSAGE, to the
+    /// configured system or all) instead of waiting up to a second for the next one. A
+    /// gateway restarted mid-flight then has its target before the autopilot's offboard
+    /// timeout (0.5 s) runs out.
+    fn request_heartbeat(&mut self, now_ns: u64, out: &mut Output) {
+        if self.target.is_some() || self.next_heartbeat_request_ns.is_some_and(|t| now_ns < t) {
+            return;
+        }
+        self.next_heartbeat_request_ns = Some(now_ns + HEARTBEAT_REQUEST_PERIOD_NS);
+        out.mav.push(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: self.cfg.target_system,
+            target_component: 0,
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: HEARTBEAT_DATA::ID as f32,
+            ..Default::default()
+        }));
     }
 
     fn request_intervals(&mut self) {
@@ -480,9 +532,15 @@ impl Gateway {
                 return;
             }
         }
+        // A fresh command goes out at once, whenever the wall-clock stream last sent (new
+        // data beats a repeat of the old); only a burst of commands (a stalled controller
+        // catching up) is coalesced, its newest command going out with the next slot.
         let gap_ok = self.cfg.setpoint_clock == SetpointClock::Commands
-            || self.last_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
-        self.stream(now_ns, gap_ok, data_dt, out);
+            || self.last_command_setpoint_ns.is_none_or(|t| now_ns.saturating_sub(t) >= MIN_SETPOINT_GAP_NS);
+        self.unsent_command = Some(cmd.stamp.stamp_ns);
+        if self.stream(now_ns, gap_ok, data_dt, out) && gap_ok {
+            self.last_command_setpoint_ns = Some(now_ns);
+        }
     }
 
     /// `vo/pose` → VISION_POSITION_ESTIMATE (not while VO is lost: a lost pose would pull the
@@ -748,6 +806,7 @@ impl Gateway {
             let period = (1e9 / self.cfg.heartbeat_hz) as u64;
             self.next_heartbeat_ns = (self.next_heartbeat_ns + period).max(now_ns + period / 2);
         }
+        self.request_heartbeat(now_ns, out);
         if self.connected
             && self.last_hb_ns.is_some_and(|t| now_ns.saturating_sub(t) > self.cfg.link_timeout_ms * 1_000_000)
         {
@@ -868,10 +927,10 @@ impl Gateway {
     }
 
     /// The return: a position setpoint over the take-off point, at the setpoint rate.
-    fn stream_return(&mut self, now_ns: u64, force: bool, out: &mut Output) {
+    fn stream_return(&mut self, now_ns: u64, force: bool, out: &mut Output) -> bool {
         let period = (1e9 / self.cfg.setpoint_hz) as u64;
         let due = self.next_setpoint_ns.is_none_or(|t| now_ns + 500_000 >= t);
-        let (Some(target), true) = (self.target, force || due) else { return };
+        let (Some(target), true) = (self.target, force || due) else { return false };
         let home = self.home.unwrap_or([0.0, 0.0]);
         let down = self.return_down.unwrap_or(-self.cfg.takeoff_altitude_m);
         let msg = crate::link_loss::position_target([home[0], home[1], down], self.telemetry.attitude.yaw, self.time_boot_ms(now_ns), target);
@@ -879,6 +938,7 @@ impl Gateway {
         self.stats.setpoints += 1;
         self.last_setpoint_ns = Some(now_ns);
         self.next_setpoint_ns = Some(now_ns + period);
+        true
     }
 
     fn own_heartbeat(&self) -> MavMessage {
@@ -918,22 +978,23 @@ impl Gateway {
     }
 
     /// `data_dt`: the time since the previous command's data, when a command forces the send.
-    fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) {
+    /// True when a setpoint was sent.
+    fn stream(&mut self, now_ns: u64, force: bool, data_dt: Option<f64>, out: &mut Output) -> bool {
         if self.phase == Phase::Returning {
             return self.stream_return(now_ns, force, out);
         }
         let Some(nav) = self.demand(now_ns) else {
             self.stream_since = None;
-            return;
+            return false;
         };
         let period = (1e9 / self.cfg.setpoint_hz) as u64;
         // Phase-locked to the rate, not to the tick: with a 10 ms tick a "≥ period since the
         // last one" rule would send 30 Hz as 25 Hz.
         let due = self.next_setpoint_ns.is_none_or(|t| now_ns + 500_000 >= t);
         if !(force || due) {
-            return;
+            return false;
         }
-        let (Some(kind), Some(target)) = (self.kind, self.target) else { return };
+        let (Some(kind), Some(target)) = (self.kind, self.target) else { return false };
         let dt = data_dt.filter(|_| force).unwrap_or_else(|| {
             self.last_setpoint_ns
                 .map(|t| (now_ns.saturating_sub(t)) as f64 * 1e-9)
@@ -944,6 +1005,9 @@ impl Gateway {
         let boot_ms = self.time_boot_ms(now_ns);
         let (msg, sent) = self.shaper.setpoint(kind, &nav, &now, dt, boot_ms, target);
         out.mav.push(msg);
+        if let Some(stamp) = self.unsent_command.take().filter(|_| self.last_cmd.as_ref().is_some_and(|c| c.nav == nav)) {
+            out.command_setpoints.push(stamp);
+        }
         self.stats.setpoints += 1;
         self.last_sent = Some(sent);
         self.stream_since.get_or_insert(now_ns);
@@ -954,6 +1018,7 @@ impl Gateway {
             Some(t) if t + period > now_ns => (t + period).min(now_ns + period),
             _ => now_ns + period,
         });
+        true
     }
 
     // ------------------------------------------------------------ state out

@@ -163,6 +163,9 @@ enum Cmd {
         /// Output folder for features.{md,csv,svg} (default: current folder).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Shrink images whose longer side exceeds this many pixels (brute-force matching grows with the square of the keypoint count).
+        #[arg(long)]
+        max_side: Option<u32>,
     },
     /// Score algorithms on recorded data.
     Eval {
@@ -352,8 +355,8 @@ enum BenchCmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
-    /// The closed loop end to end: latency camera → setpoint, randomised lock-step missions on
-    /// VO with an unmapped person on each path (real services, real detector).
+    /// The closed loop end to end: latency camera → setpoint on the wire, randomised lock-step
+    /// missions on VO with unmapped frontal obstacles on each path (real services, real detector).
     Mission {
         #[arg(long)]
         json: Option<PathBuf>,
@@ -361,9 +364,13 @@ enum BenchCmd {
         missions: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Skip the real-time latency flight.
-        #[arg(long)]
-        no_latency: bool,
+        /// Real-time hall flights timed for the latency (0: none).
+        #[arg(long, default_value_t = 1)]
+        latency_flights: usize,
+        /// Lock-step missions flown at the same time (each flight's chain is serial, so two
+        /// use a 2-core machine better than one).
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
     },
     /// Simulator: physics steps per second, render time per frame of both cameras.
     Sim {
@@ -426,7 +433,12 @@ fn main() -> Result<()> {
                 None if netns.is_some() => anyhow::bail!("--netns needs --ground (a split flight)"),
                 None => None,
             };
-            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split })?;
+            // One line for the operator (and the dashboard's log): what is wrong, with its context.
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split })
+                .unwrap_or_else(|e| {
+                    eprintln!("vnav fly: error: {e:#}");
+                    std::process::exit(1)
+                });
             if !s.success {
                 std::process::exit(2);
             }
@@ -452,7 +464,7 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Features { folder, out } => features::run(&folder, out.as_deref())?,
+        Cmd::Features { folder, out, max_side } => features::run(&folder, out.as_deref(), max_side)?,
         Cmd::Eval { what: EvalCmd::Vo { folder, calib, initial_altitude, config, out } } => {
             let o = eval_vo::Options { folder, calib, initial_altitude, mode: config, out };
             let r = eval_vo::run(&o)?;
@@ -502,8 +514,8 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, no_latency } } => {
-            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, no_latency })?;
+        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs } } => {
+            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs })?;
             bench_mission::print_table(&v);
             if let Some(p) = json {
                 println!("wrote {}", p.display());

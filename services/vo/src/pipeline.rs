@@ -24,7 +24,7 @@ use crate::illumination::{Gamma, correct_illumination};
 use crate::matching::{MatchParams, match_symmetric};
 use crate::quality::{FrameCheckParams, FrameDefect, check_frame, frame_stats};
 use crate::ransac::{RansacParams, ransac_homography};
-use crate::tracking::{Pyramid, TrackerParams, track_points_from};
+use crate::tracking::{Pyramid, TrackerParams, Warp, track_points_warped};
 use crate::{GrayImage, VoError};
 
 /// Keyframe matching (beyond the seed): match against a keyframe until the
@@ -58,12 +58,28 @@ impl Default for KeyframeParams {
 #[serde(default)]
 pub struct FusionParams {
     pub enabled: bool,
-    /// Weight of the IMU roll and pitch (0 = VO only, 1 = IMU only).
+    /// Weight of the IMU roll and pitch (0 = VO only, 1 = IMU only). High,
+    /// although the measurement is noisy (0.5° in `vnav bench vo`): the
+    /// homography's tilt is the weakly observed part of its motion, and
+    /// trusting it more did worse (rectangle ATE 0.105 m at 0.9, 0.120 m at
+    /// 0.2, 0.201 m at 0.05; 1.0 as 0.9).
     pub attitude_weight: f64,
     /// Weight of the IMU yaw (magnetometer-aided yaw drifts and suffers
-    /// from interference, so it is trusted less than roll/pitch).
+    /// from interference, so it is trusted less than roll/pitch). The
+    /// image's own yaw (rotation about the optical axis) is precise and
+    /// drifts slowly, while each keyframe freezes the yaw error of the frame
+    /// it was made at and turns it into a cross-track error of everything
+    /// after: 0.02 per frame (a time constant of ≈ 1.7 s at 30 Hz) averages
+    /// the measurement's noise (1° in `vnav bench vo`) down to ≈ 0.1° and
+    /// took the rectangle flight's ATE from 0.105 m (weight 0.1) to 0.095 m;
+    /// 0 (no correction) let the VO's yaw drift: 0.179 m.
     pub yaw_weight: f64,
-    /// Weight of the altitude sensor on z.
+    /// Weight of the altitude sensor on z. Altitude error is scale error of
+    /// every displacement measured from the keyframe: 0.1 per frame averages
+    /// the sonar's ≈ 1.6 cm noise over ~10 frames (0.3 before: ATE 0.095 →
+    /// 0.092 m on the rectangle with the yaw weight above; the random
+    /// flight 0.180 m with the old 0.1 / 0.3, 0.152 m with 0.02 / 0.1).
+    /// (`vnav bench vo --configs fast_fused`, session 3.)
     pub altitude_weight: f64,
     /// Keep the ground point on the optical axis when correcting (moves the
     /// position with the tilt correction); off = position kept.
@@ -72,7 +88,7 @@ pub struct FusionParams {
 
 impl Default for FusionParams {
     fn default() -> Self {
-        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.1, altitude_weight: 0.3, keep_axis_point: true }
+        Self { enabled: false, attitude_weight: 0.9, yaw_weight: 0.02, altitude_weight: 0.1, keep_axis_point: true }
     }
 }
 
@@ -91,11 +107,18 @@ pub struct TrackingParams {
     /// more robust to fast rotation, whose appearance change a translating
     /// 11×11 window does not model, but each frame adds its error).
     pub keyframe_template: bool,
+    /// Sample each track's window through the local warp (Jacobian) of the
+    /// predicted keyframe → frame homography, so the window follows the
+    /// zoom of climbs and the rotation of yaw (with `keyframe_template`).
+    /// Off: measured worse on the rectangle flight (ATE 0.159 m against
+    /// 0.092 m, `vnav bench vo`, fast_fused, session 3), where the
+    /// translating window sees no zoom or yaw to follow.
+    pub warp_window: bool,
 }
 
 impl Default for TrackingParams {
     fn default() -> Self {
-        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300, keyframe_template: true }
+        Self { enabled: false, tracker: TrackerParams::default(), max_tracks: 300, keyframe_template: true, warp_window: false }
     }
 }
 
@@ -359,6 +382,17 @@ struct Reference {
     h_last: Matrix3<f64>,
 }
 
+/// A keyframe decided on but not yet described ([`VisualOdometry::process_deferring`]): the
+/// frame as the pipeline saw it (corrected, undistorted) and its world-to-frame homography.
+struct PendingReference {
+    mat: Mat,
+    data: Vec<u8>,
+    width: usize,
+    height: usize,
+    h_world: Matrix3<f64>,
+    pyramid: Option<Pyramid>,
+}
+
 /// What a successful frame-to-reference step found.
 struct StepFit {
     h: Matrix3<f64>,
@@ -391,6 +425,8 @@ pub struct VisualOdometry {
     /// Tracking: image motion last frame → this frame, the prediction for
     /// the next (constant velocity in the image).
     step_motion: Matrix3<f64>,
+    /// A new keyframe whose feature detection waits for [`VisualOdometry::finish_reference`].
+    pending: Option<PendingReference>,
 }
 
 fn pts(kps: &[Keypoint], idx: impl Iterator<Item = usize>) -> Vec<Point2<f64>> {
@@ -427,6 +463,7 @@ impl VisualOdometry {
             buf: Vec::new(),
             key_pyramid: None,
             step_motion: Matrix3::identity(),
+            pending: None,
         })
     }
 
@@ -451,6 +488,14 @@ impl VisualOdometry {
         Ok(())
     }
 
+    /// Forgets the references and holds `pose`: the next good frame initialises from it, as
+    /// after `Lost` (Eq. 3.17 with the held pose; measured altitude and, fused, the IMU
+    /// attitude when there are). A restarted service resumes this way from its last pose.
+    pub fn resume_from(&mut self, pose: VehiclePose) {
+        self.reset();
+        self.pose = Some(pose);
+    }
+
     /// Forgets everything: the next frame initialises at `(0, 0, −ζ)`.
     pub fn reset(&mut self) {
         self.reference = None;
@@ -460,6 +505,7 @@ impl VisualOdometry {
         self.degraded_run = 0;
         self.key_pyramid = None;
         self.step_motion = Matrix3::identity();
+        self.pending = None;
     }
 
     fn hold(&mut self, stamp_ns: u64, reason: DegradeReason, quality: Quality) -> VoEstimate {
@@ -491,6 +537,40 @@ impl VisualOdometry {
     /// camera's) or OpenCV failures; unusable frames are not errors but
     /// `Degraded` estimates.
     pub fn process(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements) -> Result<VoEstimate, VoError> {
+        let e = self.process_frame(frame, stamp_ns, aux, false)?;
+        self.finish_reference()?;
+        Ok(e)
+    }
+
+    /// As [`VisualOdometry::process`], but when this frame becomes the new keyframe of the
+    /// tracking configurations, its feature detection (the slow part of such a frame) is left
+    /// for [`VisualOdometry::finish_reference`]: the estimate can be published first, and the
+    /// keyframe is finished in the time before the next frame. The estimates are the same as
+    /// `process`'s; a pending keyframe is finished at the next frame's start at the latest.
+    pub fn process_deferring(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements) -> Result<VoEstimate, VoError> {
+        self.process_frame(frame, stamp_ns, aux, true)
+    }
+
+    /// Detects and describes the features of a keyframe left pending by
+    /// [`VisualOdometry::process_deferring`] and makes it the reference. True when there was one.
+    pub fn finish_reference(&mut self) -> Result<bool, VoError> {
+        let Some(p) = self.pending.take() else { return Ok(false) };
+        let img = GrayImage { data: &p.data, width: p.width, height: p.height, stride: p.width };
+        let features = detect_describe(&mut self.detector, &self.freak, &p.mat, &img)?;
+        self.set_keyframe(features, p.h_world);
+        self.key_pyramid = p.pyramid;
+        Ok(true)
+    }
+
+    /// Makes `features` (with ʳH_w `h_world`) the reference, its strongest keypoints the tracks.
+    fn set_keyframe(&mut self, features: Features, h_world: Matrix3<f64>) {
+        let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
+        self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
+        self.previous = None;
+    }
+
+    fn process_frame(&mut self, frame: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, defer: bool) -> Result<VoEstimate, VoError> {
+        self.finish_reference()?;
         frame.validate()?;
         if frame.width != self.camera.width as usize || frame.height != self.camera.height as usize {
             return Err(VoError::InvalidInput(format!(
@@ -531,7 +611,7 @@ impl VisualOdometry {
         self.buf = buf;
         let data = mat.data_bytes()?.to_vec();
         let img = GrayImage { data: &data, width: w, height: h, stride: w };
-        let result = self.step(&mat, &img, stamp_ns, aux, &mut quality);
+        let result = self.step(&mat, &img, stamp_ns, aux, &mut quality, defer);
         result.map(|r| r.unwrap_or_else(|reason| self.hold(stamp_ns, reason, quality)))
     }
 
@@ -560,9 +640,9 @@ impl VisualOdometry {
         }
     }
 
-    fn step(&mut self, mat: &Mat, img: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, quality: &mut Quality) -> Result<Result<VoEstimate, DegradeReason>, VoError> {
+    fn step(&mut self, mat: &Mat, img: &GrayImage<'_>, stamp_ns: u64, aux: &AuxMeasurements, quality: &mut Quality, defer: bool) -> Result<Result<VoEstimate, DegradeReason>, VoError> {
         let tracking = self.config.tracking.enabled && self.config.keyframe.enabled;
-        let pyramid = if tracking { Some(Pyramid::new(img, self.config.tracking.tracker.levels)) } else { None };
+        let mut pyramid = if tracking { Some(Pyramid::new(img, self.config.tracking.tracker.levels)) } else { None };
 
         // Initialisation: ⁰H_w (Eq. 3.17) on the first usable frame.
         if self.reference.is_none() {
@@ -573,9 +653,7 @@ impl VisualOdometry {
                 return Ok(Err(DegradeReason::TooFewFeatures));
             }
             let h_world = world_to_frame_homography(&self.k, &self.config.mounting, &pose);
-            let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-            self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
-            self.previous = None;
+            self.set_keyframe(features, h_world);
             self.key_pyramid = pyramid;
             self.step_motion = Matrix3::identity();
             self.pose = Some(pose);
@@ -712,14 +790,20 @@ impl VisualOdometry {
                 || fit.inliers < kf.min_inliers
                 || (fit.inliers as f64) < kf.min_inlier_fraction * first as f64
                 || overlap < kf.min_overlap;
-            if refresh {
+            if refresh && cur_features.is_none() && tracking && self.config.tracking.keyframe_template {
+                // Tracked frame: its detection is the keyframe's only extra work, done now or
+                // (`defer`) after the estimate has gone out.
+                new_reference = true;
+                self.pending = Some(PendingReference { mat: mat.try_clone()?, data: img.data.to_vec(), width: img.width, height: img.height, h_world, pyramid: pyramid.take() });
+                if !defer {
+                    self.finish_reference()?;
+                }
+            } else if refresh {
                 let features = match cur_features.take() {
                     Some(f) => f,
                     None => detect_describe(&mut self.detector, &self.freak, mat, img)?,
                 };
-                let tracks = features.keypoints.iter().enumerate().take(self.config.tracking.max_tracks).map(|(i, k)| (i, Point2::new(k.x, k.y))).collect();
-                self.reference = Some(Reference { features, h_world, first_inliers: None, tracks, h_last: Matrix3::identity() });
-                self.previous = None;
+                self.set_keyframe(features, h_world);
                 new_reference = true;
             } else if let Some(f) = cur_features.take() {
                 self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
@@ -730,7 +814,7 @@ impl VisualOdometry {
             self.reference = Some(Reference { features, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             new_reference = true;
         }
-        if tracking && (new_reference || !self.config.tracking.keyframe_template) {
+        if tracking && pyramid.is_some() && (new_reference || !self.config.tracking.keyframe_template) {
             self.key_pyramid = pyramid;
         }
         let e = pose.euler();
@@ -823,7 +907,12 @@ impl VisualOdometry {
             .iter()
             .map(|t| transfer(&self.step_motion, &Point2::new(t.1.x as f64, t.1.y as f64)).map_or(t.1, |q| Point2::new(q.x as f32, q.y as f32)))
             .collect();
-        let tracked = track_points_from(key, pyr, &key_pts, Some(&guesses), &self.config.tracking.tracker);
+        // The predicted keyframe → frame homography's local warp per track.
+        let warps: Option<Vec<Warp>> = (self.config.tracking.warp_window && self.config.tracking.keyframe_template).then(|| {
+            let hp = self.step_motion * reference.h_last;
+            key_pts.iter().map(|k| homography_jacobian(&hp, k.x as f64, k.y as f64)).collect()
+        });
+        let tracked = track_points_warped(key, pyr, &key_pts, Some(&guesses), warps.as_deref(), &self.config.tracking.tracker);
         let mut kept = Vec::with_capacity(tracked.len());
         for (t, p) in reference.tracks.iter().zip(tracked) {
             if let Some(p) = p {
@@ -856,6 +945,19 @@ impl VisualOdometry {
     }
 }
 
+/// The Jacobian of `h` at (x, y): how offsets around the point map, as a
+/// [`Warp`]; identity when `h` is singular there.
+fn homography_jacobian(h: &Matrix3<f64>, x: f64, y: f64) -> Warp {
+    let w = h[(2, 0)] * x + h[(2, 1)] * y + h[(2, 2)];
+    if w.abs() < 1e-9 {
+        return [1.0, 0.0, 0.0, 1.0];
+    }
+    let u = (h[(0, 0)] * x + h[(0, 1)] * y + h[(0, 2)]) / w;
+    let v = (h[(1, 0)] * x + h[(1, 1)] * y + h[(1, 2)]) / w;
+    let j = [(h[(0, 0)] - u * h[(2, 0)]) / w, (h[(0, 1)] - u * h[(2, 1)]) / w, (h[(1, 0)] - v * h[(2, 0)]) / w, (h[(1, 1)] - v * h[(2, 1)]) / w];
+    if j.iter().all(|a| a.is_finite()) { j.map(|a| a as f32) } else { [1.0, 0.0, 0.0, 1.0] }
+}
+
 // The service moves the estimator into its worker thread.
 const _: fn() = || {
     fn send<T: Send>() {}
@@ -877,6 +979,19 @@ mod tests {
         assert!(p.keyframe.enabled && !p.fusion.enabled);
         assert_eq!(p.matching.ratio, 0.7);
         assert_eq!(p.ransac, RansacParams::default());
+    }
+
+    #[test]
+    fn homography_jacobian_is_the_local_linear_map() {
+        let h = Matrix3::new(1.1, -0.2, 5.0, 0.15, 0.95, -3.0, 1e-4, -2e-4, 1.0);
+        let (x, y) = (120.0, 80.0);
+        let j = homography_jacobian(&h, x, y);
+        let at = |x: f64, y: f64| transfer(&h, &Point2::new(x, y)).unwrap();
+        let (p, px, py) = (at(x, y), at(x + 1e-3, y), at(x, y + 1e-3));
+        for (a, b) in [(j[0], (px.x - p.x) / 1e-3), (j[1], (py.x - p.x) / 1e-3), (j[2], (px.y - p.y) / 1e-3), (j[3], (py.y - p.y) / 1e-3)] {
+            assert!((a as f64 - b).abs() < 1e-4, "{a} vs {b}");
+        }
+        assert_eq!(homography_jacobian(&Matrix3::identity(), 3.0, 4.0), [1.0, 0.0, 0.0, 1.0]);
     }
 
     #[test]

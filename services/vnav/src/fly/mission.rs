@@ -117,8 +117,38 @@ impl MissionSpec {
     }
 }
 
+/// Checks what the operator gave before anything starts, so that bad input fails with one
+/// clear error and nothing flies: the map loads (a corrupt or missing map is refused), the
+/// mission fits it ([`vnav_planner::validate_mission`]: start, or where the scenario puts
+/// the vehicle, and goal inside the map and on free cells) and every service's config and
+/// camera calibration (a `calibration` key, as the VO and the obstacle detector have) reads
+/// and parses. Paths are relative to `root`. Returns the map, for the plot.
+pub fn preflight(mission: &MissionSpec, deploy: &DeployFile, root: &Path, vehicle_start: [f64; 3]) -> Result<Option<vnav_planner::OccupancyGrid>> {
+    let map = match &mission.map {
+        Some(m) => {
+            let path = root.join(m);
+            let grid = vnav_planner::OccupancyGrid::load(&path, 1.0).with_context(|| format!("map {}", path.display()))?;
+            let start = mission.start.unwrap_or([vehicle_start[0], vehicle_start[1]]);
+            vnav_planner::validate_mission(&grid, Some(start), &[], mission.goal)
+                .with_context(|| format!("mission {} does not fit its map {}", mission.name, path.display()))?;
+            Some(grid)
+        }
+        None => None,
+    };
+    for s in &deploy.services {
+        let Some(config) = &s.config else { continue };
+        let path = root.join(config);
+        let file: toml::Table = vnav_bus::config::load_toml(&path).with_context(|| format!("service {}", s.name))?;
+        let Some(calibration) = s.set.get("calibration").or(file.get("calibration")) else { continue };
+        let cal = root.join(calibration.as_str().with_context(|| format!("service {}: `calibration` must be a path", s.name))?);
+        let text = std::fs::read_to_string(&cal).with_context(|| format!("service {}: cannot read the calibration {}", s.name, cal.display()))?;
+        vnav_vo::camera::CameraModel::from_opencv_yaml(&text).with_context(|| format!("service {}: bad calibration {}", s.name, cal.display()))?;
+    }
+    Ok(map)
+}
+
 /// How the flight is clocked and what the controller flies on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct FlyOptions {
     pub lockstep: bool,
     /// Fly on the simulator's truth instead of `vo/pose` (a yardstick for the VO's share of
@@ -129,6 +159,8 @@ pub struct FlyOptions {
     pub mavlink_port: Option<u16>,
     /// The bridge's zenoh listen port on 127.0.0.1.
     pub link_port: Option<u16>,
+    /// The gateway's latency tap (`latency_log`): exposure → setpoint on the wire.
+    pub latency_log: Option<std::path::PathBuf>,
 }
 
 fn is(s: &ServiceSpec, command: &str) -> bool {
@@ -190,6 +222,11 @@ pub fn derive_setup(mut deploy: DeployFile, mission: &MissionSpec, opts: FlyOpti
         if is(s, "vnav-planner") {
             set(s, "pose_source", pose_source);
         }
+        if is(s, "vnav-gateway")
+            && let Some(p) = &opts.latency_log
+        {
+            set(s, "latency_log", p.to_string_lossy().into_owned());
+        }
         if is(s, "vnav-gateway") && opts.lockstep {
             set(s, "setpoint_clock", "commands");
             set(s, "stale_ms", 5000);
@@ -231,13 +268,13 @@ mod tests {
     #[test]
     fn lockstep_setup_sets_the_clock_everywhere() {
         let d: DeployFile = toml::from_str(SETUP).unwrap();
-        let d = derive_setup(d, &mission(), FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None }).unwrap();
+        let d = derive_setup(d, &mission(), FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None, ..Default::default() }).unwrap();
         assert_eq!(d.services[0].args, ["--scenario", "deploy/scenarios/b.toml", "--clock", "lockstep"]);
         assert_eq!(d.services[1].set["step_on"].as_str(), Some("pose"));
         assert_eq!(d.services[1].set["pose_source"].as_str(), Some("vo/pose"));
         assert_eq!(d.services[2].set["setpoint_clock"].as_str(), Some("commands"));
         let d: DeployFile = toml::from_str(SETUP).unwrap();
-        let d = derive_setup(d, &mission(), FlyOptions { lockstep: false, on_truth: true, mavlink_port: Some(15001), link_port: Some(17001) }).unwrap();
+        let d = derive_setup(d, &mission(), FlyOptions { lockstep: false, on_truth: true, mavlink_port: Some(15001), link_port: Some(17001), ..Default::default() }).unwrap();
         assert_eq!(d.services[0].args[3], "realtime");
         assert_eq!(d.services[0].args[4..], ["--mavlink", "udpin:127.0.0.1:15001"]);
         assert_eq!(d.services[2].set["address"].as_str(), Some("udpout:127.0.0.1:15001"));
@@ -257,6 +294,6 @@ mod tests {
         let m = MissionSpec::from_toml_str("[mission]\nname = 'm'\nscenario = 's'\nwaypoints = [[0.0, 0.0, -1.0], [4.0, 1.0, -1.0]]\n").unwrap();
         assert_eq!(m.goal_ne(), [4.0, 1.0]);
         let d: DeployFile = toml::from_str("[deploy]\nname = 'x'\n[[service]]\nname = 'c'\ncommand = 'vnav-controller'\n").unwrap();
-        assert!(format!("{:#}", derive_setup(d, &m, FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None }).unwrap_err()).contains("exactly one vnav-sim"));
+        assert!(format!("{:#}", derive_setup(d, &m, FlyOptions { lockstep: true, on_truth: false, mavlink_port: None, link_port: None, ..Default::default() }).unwrap_err()).contains("exactly one vnav-sim"));
     }
 }

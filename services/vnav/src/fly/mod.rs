@@ -65,25 +65,30 @@ pub fn run(o: &Options) -> Result<Summary> {
 /// path is not used): the summary and the log.
 pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
     let setup_path = root.join(o.setup.as_ref().unwrap_or(&mission.setup));
+    let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    // Real time: the gateway logs when each command's setpoint leaves on MAVLink.
+    let latency_log = if o.lockstep { None } else { Some(std::path::absolute(out_dir.join("latency.csv"))?) };
+    if let Some(p) = &latency_log {
+        let _ = std::fs::remove_file(p);
+    }
     let mut deploy = DeployFile::load(&setup_path)?;
     if let Some(sp) = &o.split {
         deploy = split::merge(deploy, DeployFile::load(&root.join(&sp.ground))?, sp)?;
     }
+    // A split's bridges meet at the split's own endpoints.
     let link_port = if o.split.is_some() { None } else { o.link_port };
-    let mut deploy = mission::derive_setup(deploy, mission, FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port })
-        .with_context(|| format!("setup {}", setup_path.display()))?;
-    if let Some(ns) = o.split.as_ref().and_then(|sp| sp.netns.as_ref()) {
-        deploy = split::into_netns(deploy, ns);
-    }
+    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port, latency_log: latency_log.clone() };
+    let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
-    let map = match &map_path {
-        Some(p) => Some(vnav_planner::OccupancyGrid::load(p, 1.0).with_context(|| format!("map {}", p.display()))?),
-        None => None,
-    };
-    let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    // Bad operator input stops here, before a service starts: nothing flies.
+    let map = mission::preflight(mission, &deploy, root, scenario.sim.start_position)?;
+    let mut deploy = deploy;
+    if let Some(ns) = o.split.as_ref().and_then(|sp| sp.netns.as_ref()) {
+        deploy = split::into_netns(deploy, ns);
+    }
     if let Some(v) = &o.vehicle {
         deploy.deploy.vehicle = v.clone();
     }
@@ -108,8 +113,11 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
     services_stop.store(true, Ordering::Relaxed);
     let launched = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))?;
-    let (log, landed) = flown?;
+    let (mut log, landed) = flown?;
     launched?;
+    if let Some(p) = &latency_log {
+        log.latencies_from_tap(p)?;
+    }
 
     let s = log.summary(mission.goal_ne(), mission.goal_tolerance_m, mission.vehicle_radius_m, &obstacles, landed);
     let svg = out_dir.join("flight.svg");
@@ -163,10 +171,8 @@ fn watch(
     let mut mode = ControlMode::Hover;
     let mut waypoint = 0u32;
     let mut last_print = Instant::now();
+    let mut last_connections = Instant::now();
     let mut landed_since: Option<Instant> = None;
-    // Exposure stamps of recent poses by seq, for the latency exposure → command (real time
-    // only: lock-step stamps are simulated time).
-    let mut exposures = std::collections::VecDeque::<(u64, u64)>::new();
     let timeout = Duration::from_secs_f64(mission.timeout_s);
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -181,10 +187,6 @@ fn watch(
         }
         while let Some(p) = vo.recv()? {
             vo_seen = true;
-            if exposures.len() == 256 {
-                exposures.pop_front();
-            }
-            exposures.push_back((p.stamp.seq, p.stamp.stamp_ns));
             if phase == Phase::Flying {
                 log.vo(p.stamp.stamp_ns, p.position, p.status == VoStatus::Degraded, p.status == VoStatus::Lost);
             }
@@ -201,14 +203,6 @@ fn watch(
             }
         }
         while let Some(c) = commands.recv()? {
-            let received = monotonic_ns();
-            if !lockstep
-                && phase == Phase::Flying
-                && c.mode != ControlMode::Hover
-                && let Some(&(_, exposed)) = exposures.iter().find(|(seq, _)| *seq == c.source_seq)
-            {
-                log.latency(received.saturating_sub(exposed));
-            }
             mode = c.mode;
             waypoint = c.waypoint_index;
             if phase == Phase::Flying {
@@ -217,8 +211,12 @@ fn watch(
         }
         while let Some(s) = state.recv()? {
             connected = s.link.connected;
-            armed = s.armed;
-            landed = s.landed;
+            // A gateway (re)started mid-flight reports "disarmed, landed" until it hears the
+            // autopilot: only a state from the link counts.
+            if connected {
+                armed = s.armed;
+                landed = s.landed;
+            }
         }
         match phase {
             Phase::WaitReady => {
@@ -251,6 +249,7 @@ fn watch(
                     eprintln!("fly: start");
                     phase = Phase::Flying;
                     phase_since = Instant::now();
+                    log.flying_since_ns = Some(monotonic_ns());
                 } else if phase_since.elapsed() > PATH_TIMEOUT {
                     bail!("no path from the planner within {} s (see the planner's log line above)", PATH_TIMEOUT.as_secs());
                 }
@@ -265,6 +264,7 @@ fn watch(
                 landed_since = if down { landed_since.or(Some(Instant::now())) } else { None };
                 if down && (!armed || landed_since.is_some_and(|t| t.elapsed() > Duration::from_secs(3))) {
                     eprintln!("fly: landed");
+                    log.flying_until_ns = Some(monotonic_ns());
                     return Ok((log, true));
                 }
                 if phase_since.elapsed() > timeout {
@@ -274,6 +274,12 @@ fn watch(
                     return Ok((log, false));
                 }
             }
+        }
+        // The mission is a state topic: its last sample goes to late joiners (a planner or a
+        // gateway restarted mid-flight) only while this publisher serves its connections.
+        if last_connections.elapsed() > Duration::from_millis(100) {
+            last_connections = Instant::now();
+            plan_pub.raw().update_connections();
         }
         if last_print.elapsed() > Duration::from_secs(5) {
             last_print = Instant::now();
