@@ -84,6 +84,10 @@ enum Cmd {
         /// host) instead of the drone's address.
         #[arg(long)]
         link_via: Option<String>,
+        /// With --ground: the secured link's certificates from this directory (made by
+        /// deploy/certs/make-certs.sh) instead of the link configs' runs/certs.
+        #[arg(long)]
+        certs: Option<PathBuf>,
     },
     /// Attach read-only to topics, here or across the link.
     Topic {
@@ -419,7 +423,7 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via } => {
+        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via, certs } => {
             // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
             let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
             let split = match ground {
@@ -429,8 +433,9 @@ fn main() -> Result<()> {
                     drone_address,
                     port: link_port.unwrap_or(7447),
                     via: link_via,
+                    certs,
                 }),
-                None if netns.is_some() => anyhow::bail!("--netns needs --ground (a split flight)"),
+                None if netns.is_some() || certs.is_some() => anyhow::bail!("--netns and --certs need --ground (a split flight)"),
                 None => None,
             };
             // One line for the operator (and the dashboard's log): what is wrong, with its context.

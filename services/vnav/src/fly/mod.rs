@@ -74,7 +74,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     }
     let mut deploy = DeployFile::load(&setup_path)?;
     if let Some(sp) = &o.split {
-        deploy = split::merge(deploy, DeployFile::load(&root.join(&sp.ground))?, sp)?;
+        deploy = split::merge(deploy, DeployFile::load(&root.join(&sp.ground))?, sp, root)?;
     }
     // A split's bridges meet at the split's own endpoints.
     let link_port = if o.split.is_some() { None } else { o.link_port };
