@@ -21,7 +21,7 @@ fn dir(tag: &str) -> PathBuf {
 }
 
 /// Runs deploy/certs/make-certs.sh into `out` for `roles`.
-fn make_certs(out: &Path, roles: &[&str]) {
+pub(crate) fn make_certs(out: &Path, roles: &[&str]) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/certs/make-certs.sh");
     let o = Command::new("bash").arg(&script).arg(out).args(roles).output().expect("running make-certs.sh");
     assert!(o.status.success(), "make-certs.sh failed (is openssl installed? scripts/setup.sh):\n{}", String::from_utf8_lossy(&o.stderr));

@@ -44,6 +44,10 @@ fn fly_split(pair: &NetPair, proxy_delay: Option<(u64, u64)>, host: &str, drone:
         _proxy = Some(p);
         "127.0.0.1:17447".to_string()
     });
+    // The secured link: our own CA, the drone's certificate naming its address on the veth.
+    let certs = out.join("certs");
+    std::fs::create_dir_all(&certs).unwrap();
+    crate::security::make_certs(&certs, &[&format!("drone=IP:{}", pair.addr_a), "ground"]);
     let mut c = cmd("vnav", &v);
     c.env("VNAV_HOST", host).env("VNAV_RUN_DIR", &out);
     c.current_dir(repo()).args(["fly", "deploy/missions/hop.toml", "--out"]).arg(&out);
@@ -52,6 +56,7 @@ fn fly_split(pair: &NetPair, proxy_delay: Option<(u64, u64)>, host: &str, drone:
     }
     c.args(["--setup", drone, "--ground", ground, "--netns", &format!("{},{}", pair.a, pair.b), "--drone-address", &pair.addr_a]);
     c.args(["--link-port", &port.to_string(), "--mavlink-port", &free_udp().to_string()]);
+    c.arg("--certs").arg(&certs);
     if let Some(via) = via {
         c.args(["--link-via", &via]);
     }
@@ -183,9 +188,10 @@ fn a_10_s_link_cut_mid_mission_holds_returns_and_lands_and_the_onboard_recording
     rec.args(["record", "-o"]).arg(&mcap).args(["vehicle/state", "sim/truth", "link/ground"]);
     let mut rec = Proc::spawn(rec, "record");
 
-    // Mid-mission: once the gateway follows the controller, cut the link for 10 s.
+    // Mid-mission: 3 s after the gateway follows the controller (on the way to the first
+    // waypoint, 3 m south, so the return is a real flight back), cut the link for 10 s.
     assert!(f.fly.wait_stderr(Duration::from_secs(300), "flying: following the controller"), "never flying: {:?}", tail(&mut f.fly));
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_secs(3));
     set_link(&pair.a, false);
     set_link(&pair.b, false);
     let cut = Instant::now();
@@ -205,7 +211,9 @@ fn a_10_s_link_cut_mid_mission_holds_returns_and_lands_and_the_onboard_recording
     let last = csv.lines().filter(|l| l.starts_with("truth,")).last().unwrap().to_string();
     let xy: Vec<f64> = last.split(',').skip(2).take(2).map(|v| v.parse().unwrap()).collect();
     assert!(xy[0].hypot(xy[1]) < 0.6, "landed at {xy:?}, not at the take-off point: {s}");
-    assert!(f.fly.stderr().iter().any(|l| l.contains("ground link back")), "the link never came back: {t:#?}");
+    // The link came back: the landing happened during the cut, and the ground (`vnav fly`,
+    // which only sees the drone over the link) saw the vehicle landed and disarmed after it.
+    assert!(f.fly.stderr().iter().any(|l| l.starts_with("fly: landed")), "the ground never saw the landing: {t:#?}");
 
     // Nothing recorded on board was lost through the outage.
     rec.terminate();
