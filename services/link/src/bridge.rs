@@ -201,10 +201,7 @@ fn import_loop(
     let (tx, rx) = mpsc::sync_channel::<(String, Vec<u8>)>(256);
     let mut subscribers = Vec::new();
     for pattern in imports {
-        let key = match pattern.strip_suffix("/*") {
-            Some(stem) => crate::key(vehicle, &format!("{stem}/**")),
-            None => crate::key(vehicle, pattern),
-        };
+        let key = crate::import_key(vehicle, pattern);
         let tx = tx.clone();
         let sub = session
             .declare_subscriber(&key)

@@ -24,6 +24,15 @@ pub fn key(vehicle: &str, topic: &str) -> String {
     format!("vnav/{vehicle}/{topic}")
 }
 
+/// The zenoh key expression an import pattern subscribes to: `a/b` → `vnav/<vehicle>/a/b`,
+/// `a/*` → `vnav/<vehicle>/a/**`.
+pub fn import_key(vehicle: &str, pattern: &str) -> String {
+    match pattern.strip_suffix("/*") {
+        Some(stem) => key(vehicle, &format!("{stem}/**")),
+        None => key(vehicle, pattern),
+    }
+}
+
 /// The topic of a zenoh key of `vehicle`, if the key is one of its.
 pub fn topic_of_key<'a>(vehicle: &str, key: &'a str) -> Option<&'a str> {
     key.strip_prefix("vnav/")?.strip_prefix(vehicle)?.strip_prefix('/')

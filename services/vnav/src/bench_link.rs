@@ -7,6 +7,12 @@
 //! veth, once as Wi-Fi: 5 % loss, 30 ± 10 ms, 10 Mbit/s on both ends (`tc netem`; where the
 //! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do).
 //!
+//! The link is the shipped one: with `[link.tls]` in the drone's link config (as shipped) the
+//! bench makes its own CA and identities (deploy/certs/make-certs.sh into a temp dir), the
+//! drone listens on `tls/` with its access control, and the probe is the `ground` identity
+//! with the ground's link config (`deploy/link/ground-seed.toml`: its imports, its ACL).
+//! Each condition is run `repeats` times; the figures are the medians.
+//!
 //! Figures: frames per second and latency (exposure → decoded on the ground) per camera,
 //! command latency ground → the drone's bus (where the gateway takes it), bandwidth per topic
 //! on the link (bytes as they travel, JPEG for frames). CLOCK_MONOTONIC is one clock for both
@@ -35,6 +41,10 @@ pub struct Options {
     /// The drone's deploy file (its sim's scenario) and link config.
     pub setup: PathBuf,
     pub link: PathBuf,
+    /// The ground's link config (the probe's imports, TLS identity and access control).
+    pub ground_link: PathBuf,
+    /// Runs per condition (the figures are their medians).
+    pub repeats: usize,
     pub vehicle: String,
 }
 
@@ -154,14 +164,79 @@ fn scenario_of(setup: &Path) -> Result<String> {
 }
 
 pub fn run(o: &Options) -> Result<Value> {
+    if o.repeats == 0 {
+        bail!("--repeats must be ≥ 1");
+    }
     let root = crate::launch::project_root(&o.setup);
     let scenario = scenario_of(&o.setup)?;
     let mut out = serde_json::Map::new();
     for (name, impair) in CONDITIONS {
-        eprintln!("bench link: {name} link{}", impair.map(|i| format!(" ({}% loss, {}±{} ms, {} Mbit/s)", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit)).unwrap_or_default());
-        out.insert(name.to_string(), one_condition(o, &root, &scenario, impair)?);
+        let mut runs = Vec::new();
+        for k in 1..=o.repeats {
+            eprintln!(
+                "bench link: {name} link{}, run {k}/{}",
+                impair.map(|i| format!(" ({}% loss, {}±{} ms, {} Mbit/s)", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit)).unwrap_or_default(),
+                o.repeats
+            );
+            let r = one_condition(o, &root, &scenario, impair)?;
+            eprintln!("bench link: {name} run {k}: {r}");
+            runs.push(r);
+        }
+        let mut m = median_of(&runs);
+        if let Some(obj) = m.as_object_mut() {
+            obj.insert("runs".into(), json!(runs.len()));
+        }
+        out.insert(name.to_string(), m);
     }
     Ok(Value::Object(out))
+}
+
+/// The median of each number (and of each number in nested objects, e.g. the bandwidth per
+/// topic) over `runs`; a key missing from a run is left out of that key's median.
+fn median_of(runs: &[Value]) -> Value {
+    let mut keys: Vec<&String> = runs.iter().filter_map(|r| r.as_object()).flat_map(|o| o.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let mut out = serde_json::Map::new();
+    for k in keys {
+        let vals: Vec<&Value> = runs.iter().filter_map(|r| r.get(k)).collect();
+        if vals.iter().all(|v| v.is_object()) {
+            let inner: Vec<Value> = vals.into_iter().cloned().collect();
+            out.insert(k.clone(), median_of(&inner));
+        } else {
+            let nums: Vec<f64> = vals.iter().filter_map(|v| v.as_f64()).collect();
+            out.insert(k.clone(), if nums.is_empty() { Value::Null } else { json!(crate::stats::median(&nums)) });
+        }
+    }
+    Value::Object(out)
+}
+
+/// Certificates for one condition (make-certs.sh: a CA, the drone naming `drone_addr`, the
+/// ground) and the `[link.tls]` tables of both sides with them, when the drone's link config
+/// is secured; `None` for a plain link.
+fn secure_link(o: &Options, root: &Path, dir: &Path, drone_addr: &str) -> Result<Option<(toml::Table, toml::Table)>> {
+    let (Some(drone), ground) = (crate::fly::split::link_tls_of(&root.join(&o.link))?, crate::fly::split::link_tls_of(&root.join(&o.ground_link))?) else {
+        return Ok(None);
+    };
+    let ground = ground.with_context(|| format!("{} is secured and {} not: both or neither", o.link.display(), o.ground_link.display()))?;
+    let script = root.join("deploy/certs/make-certs.sh");
+    let out = Command::new("bash").arg(&script).arg(dir).arg(format!("drone=IP:{drone_addr}")).arg("ground").output().with_context(|| format!("running {}", script.display()))?;
+    if !out.status.success() {
+        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&out.stderr).trim());
+    }
+    Ok(Some((crate::fly::split::tls_from(drone, dir)?, crate::fly::split::tls_from(ground, dir)?)))
+}
+
+/// `VNAV_CONFIG_SET` for a bridge: its `[link]` endpoints (and TLS files).
+fn link_overrides(endpoints: (&str, Vec<String>), tls: Option<&toml::Table>) -> String {
+    let mut link = toml::Table::new();
+    link.insert(endpoints.0.into(), toml::Value::Array(endpoints.1.into_iter().map(toml::Value::String).collect()));
+    if let Some(t) = tls {
+        link.insert("tls".into(), toml::Value::Table(t.clone()));
+    }
+    let mut set = toml::Table::new();
+    set.insert("link".into(), toml::Value::Table(link));
+    crate::launch::inline_table(&set)
 }
 
 fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair>) -> Result<Value> {
@@ -171,6 +246,10 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         None => None,
     };
     let run_dir = std::env::temp_dir().join(format!("vnav-bench-link-{}", std::process::id()));
+    let certs = run_dir.join("certs");
+    std::fs::create_dir_all(&certs)?;
+    let tls = secure_link(o, root, &certs, &hosts.drone_addr)?;
+    let scheme = if tls.is_some() { "tls" } else { "tcp" };
     let quiet = |c: &mut Command| {
         c.current_dir(root).env("VNAV_VEHICLE", &o.vehicle).env("VNAV_RUN_DIR", &run_dir).env("RUST_LOG", "warn").stdin(Stdio::null()).stdout(Stdio::null());
     };
@@ -179,10 +258,10 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     c.args(["--scenario", scenario, "--clock", "realtime", "--mavlink", "udpin:127.0.0.1:14540"]);
     quiet(&mut c);
     let _sim = Proc(c.spawn().context("starting vnav-sim")?);
-    let endpoint = format!("tcp/{}:7447", hosts.drone_addr);
+    let endpoint = format!("{scheme}/{}:7447", hosts.drone_addr);
     let mut c = in_netns(&hosts.drone, &resolve_command("vnav-bridge"));
     quiet(&mut c);
-    c.env("VNAV_CONFIG", root.join(&o.link)).env(vnav_bus::config::OVERRIDES_ENV, format!("link = {{ listen = [\"{endpoint}\"] }}"));
+    c.env("VNAV_CONFIG", root.join(&o.link)).env(vnav_bus::config::OVERRIDES_ENV, link_overrides(("listen", vec![endpoint.clone()]), tls.as_ref().map(|t| &t.0)));
     let _bridge = Proc(c.spawn().context("starting vnav-bridge")?);
 
     // The gateway's side of the commands: the drone's bus.
@@ -199,13 +278,15 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
             c.args(["delay-proxy", "127.0.0.1:17447", &format!("{}:7447", hosts.drone_addr), &d.to_string(), &j.to_string()]);
             quiet(&mut c);
             _proxy = Some(Proc(c.spawn().context("starting the delay proxy (vnav-testpeer, built with the workspace's binaries)")?));
-            "tcp/127.0.0.1:17447".to_string()
+            format!("{scheme}/127.0.0.1:17447")
         }
     };
     let exe = std::env::current_exe()?;
     let mut c = in_netns(&hosts.ground, &exe);
-    c.args(["bench-link-probe", "--connect", &connect, "--seconds", &o.seconds.to_string()]);
+    c.args(["bench-link-probe", "--seconds", &o.seconds.to_string()]);
     c.current_dir(root).env("VNAV_VEHICLE", &o.vehicle).env("RUST_LOG", "warn").stdin(Stdio::null()).stdout(Stdio::piped());
+    // The ground's link config, meeting the drone here (with this run's certificates).
+    c.env("VNAV_CONFIG", root.join(&o.ground_link)).env(vnav_bus::config::OVERRIDES_ENV, link_overrides(("connect", vec![connect]), tls.as_ref().map(|t| &t.1)));
     let mut probe = c.spawn().context("starting the ground probe")?;
     let stdout = probe.stdout.take().context("probe stdout")?;
     let (tx, rx) = mpsc::channel();
@@ -304,18 +385,33 @@ struct Tally {
     latencies_ms: Vec<f64>,
 }
 
-/// `vnav bench-link-probe`: the ground side (see the module docs). Prints one JSON line.
-pub fn probe(vehicle: &str, connect: &str, seconds: f64) -> Result<()> {
-    let cfg = vnav_link::LinkConfig { mode: "peer".into(), connect: vec![connect.to_string()], ..Default::default() };
-    let session = zenoh::open(cfg.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+/// `vnav bench-link-probe`: the ground side (see the module docs), on the ground's link
+/// config (`VNAV_CONFIG` and `VNAV_CONFIG_SET`, as a bridge reads it): subscribes to its
+/// imports, sends commands. Prints one JSON line.
+pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
+    let path = std::env::var_os("VNAV_CONFIG").map(PathBuf::from);
+    let set = std::env::var(vnav_bus::config::OVERRIDES_ENV).ok();
+    let mut file: vnav_link::config::BridgeFile = vnav_bus::config::load_with_overrides(path.as_deref(), set.as_deref())?;
+    // Only the link: the probe is not the ground station (no heartbeat, nothing it listens on).
+    file.link.listen.clear();
+    file.link.ground_link = None;
+    let connect = file.link.connect.join(",");
+    let session = zenoh::open(file.link.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
     let (tx, rx) = mpsc::sync_channel::<(String, Vec<u8>)>(4096);
-    let _sub = session
-        .declare_subscriber(vnav_link::key(vehicle, "**"))
-        .callback(move |s| {
-            let _ = tx.try_send((s.key_expr().to_string(), s.payload().to_bytes().into_owned()));
-        })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing: {e}"))?;
+    let mut subs = Vec::new();
+    // Each of the ground's imports (a subscription to everything would match no access grant).
+    for pattern in &file.link.import {
+        let tx = tx.clone();
+        let sub = session
+            .declare_subscriber(vnav_link::import_key(vehicle, pattern))
+            .callback(move |s| {
+                let _ = tx.try_send((s.key_expr().to_string(), s.payload().to_bytes().into_owned()));
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("subscribing to {pattern}: {e}"))?;
+        subs.push(sub);
+    }
+    drop(tx);
     let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, &topics::CONTROLLER_COMMAND.spec)?;
     // Up: the first frame from the drone; then 2 s of warm-up; then the measurement.
     let up_deadline = Instant::now() + Duration::from_secs(60);
@@ -396,6 +492,20 @@ mod tests {
         k.sort();
         assert_eq!(k, ["bandwidth_kbit", "camera_down_fps", "camera_front_fps", "command_latency_ms_p50", "command_latency_ms_p99"]);
         assert_eq!(j["clean"]["bandwidth_kbit"]["camera/down/frame"], 2900.0);
+    }
+
+    #[test]
+    fn the_figures_are_medians_over_the_runs_per_topic_too() {
+        let runs = [
+            json!({"camera_down_fps": 20.0, "bandwidth_kbit": {"a": 1.0, "b": 5.0}}),
+            json!({"camera_down_fps": 10.0, "bandwidth_kbit": {"a": 3.0}}),
+            json!({"camera_down_fps": 30.0, "bandwidth_kbit": {"a": 2.0, "b": 7.0}, "x": "text"}),
+        ];
+        let m = median_of(&runs);
+        assert_eq!(m["camera_down_fps"], 20.0);
+        assert_eq!(m["bandwidth_kbit"]["a"], 2.0);
+        assert_eq!(m["bandwidth_kbit"]["b"], 5.0, "over the runs that have it (the lower middle of two)");
+        assert!(m["x"].is_null(), "not a number: no median");
     }
 
     #[test]

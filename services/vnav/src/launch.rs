@@ -182,7 +182,7 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
 }
 
 /// `{ a = 1, b = { c = "x" } }` without the braces: one line for an environment variable.
-fn inline_table(t: &toml::Table) -> String {
+pub(crate) fn inline_table(t: &toml::Table) -> String {
     t.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
 }
 

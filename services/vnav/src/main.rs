@@ -185,8 +185,6 @@ enum Cmd {
     #[command(hide = true)]
     BenchLinkProbe {
         #[arg(long)]
-        connect: String,
-        #[arg(long)]
         seconds: f64,
     },
     #[command(hide = true)]
@@ -409,6 +407,12 @@ enum BenchCmd {
         /// The drone's link config.
         #[arg(long, default_value = "deploy/link/drone-seed.toml")]
         link: PathBuf,
+        /// The ground's link config (the probe's imports, identity and access control).
+        #[arg(long, default_value = "deploy/link/ground-seed.toml")]
+        ground_link: PathBuf,
+        /// Runs per link condition: the figures are their medians.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
     },
 }
 
@@ -489,15 +493,15 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Bench { what: BenchCmd::Link { json, seconds, setup, link } } => {
-            let r = bench_link::run(&bench_link::Options { seconds, setup, link, vehicle: format!("benchlink{}", std::process::id()) })?;
+        Cmd::Bench { what: BenchCmd::Link { json, seconds, setup, link, ground_link, repeats } } => {
+            let r = bench_link::run(&bench_link::Options { seconds, setup, link, ground_link, repeats, vehicle: format!("benchlink{}", std::process::id()) })?;
             bench_link::print_table(&r);
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&bench_link::json_layout(&r))?)?;
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::BenchLinkProbe { connect, seconds } => bench_link::probe(v, &connect, seconds)?,
+        Cmd::BenchLinkProbe { seconds } => bench_link::probe(v, seconds)?,
         Cmd::Bench { what: BenchCmd::Bus { json, samples } } => {
             let r = bench_bus::run(&bench_bus::Options { samples, vehicle: format!("bench{}", std::process::id()) })?;
             bench_bus::print_table(&r);
