@@ -100,16 +100,17 @@ impl Hosts {
     /// The Wi-Fi condition: tc netem on both ends; without netem in the kernel, the loss by
     /// iptables' statistic match, the rate by tc tbf, and the delay by a delay proxy on the
     /// ground (`vnav-testpeer delay-proxy`, as the system tests do): returns (delay, jitter)
-    /// for that proxy then.
-    fn impair(&self, i: Impair) -> Result<Option<(u64, u64)>> {
+    /// for that proxy then, and what was applied, in words.
+    fn impair(&self, i: Impair) -> Result<(Option<(u64, u64)>, String)> {
         let netem = [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])].iter().try_for_each(|(ns, dev)| {
             sh(&[
                 "ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "delay", &format!("{}ms", i.delay_ms),
                 &format!("{}ms", i.jitter_ms), "loss", &format!("{}%", i.loss_pct), "rate", &format!("{}mbit", i.rate_mbit),
             ])
         });
+        let what = format!("{}% loss, {}±{} ms, {} Mbit/s", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit);
         if netem.is_ok() {
-            return Ok(None);
+            return Ok((None, format!("tc netem on both ends: {what}")));
         }
         for (ns, dev) in [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])] {
             sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", "400ms"])?;
@@ -118,8 +119,13 @@ impl Hosts {
                 &format!("{}", i.loss_pct / 100.0), "-j", "DROP",
             ])?;
         }
-        eprintln!("bench link: no tc netem here; loss by iptables, rate by tc tbf, delay by a delay proxy on the ground");
-        Ok(Some((i.delay_ms, i.jitter_ms)))
+        let why = netem.unwrap_err().to_string();
+        let how = format!(
+            "NOT tc netem (this kernel has none: {why}); emulated: {}% loss per direction by iptables statistic, {} Mbit/s by tc tbf, {}±{} ms by a userspace delay proxy on the ground (vnav-testpeer delay-proxy)",
+            i.loss_pct, i.rate_mbit, i.delay_ms, i.jitter_ms
+        );
+        eprintln!("bench link: {how}");
+        Ok((Some((i.delay_ms, i.jitter_ms)), how))
     }
 }
 
@@ -205,7 +211,16 @@ fn median_of(runs: &[Value]) -> Value {
             out.insert(k.clone(), median_of(&inner));
         } else {
             let nums: Vec<f64> = vals.iter().filter_map(|v| v.as_f64()).collect();
-            out.insert(k.clone(), if nums.is_empty() { Value::Null } else { json!(crate::stats::median(&nums)) });
+            let same = vals.windows(2).all(|w| w[0] == w[1]);
+            out.insert(
+                k.clone(),
+                match (nums.is_empty(), same) {
+                    (false, _) => json!(crate::stats::median(&nums)),
+                    // Text (how the link was impaired): kept when every run says the same.
+                    (true, true) => vals[0].clone(),
+                    (true, false) => Value::Null,
+                },
+            );
         }
     }
     Value::Object(out)
@@ -241,9 +256,9 @@ fn link_overrides(endpoints: (&str, Vec<String>), tls: Option<&toml::Table>) -> 
 
 fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair>) -> Result<Value> {
     let hosts = Hosts::create()?;
-    let proxy_delay = match impair {
+    let (proxy_delay, impairment) = match impair {
         Some(i) => hosts.impair(i)?,
-        None => None,
+        None => (None, "none (a clean veth)".to_string()),
     };
     let run_dir = std::env::temp_dir().join(format!("vnav-bench-link-{}", std::process::id()));
     let certs = run_dir.join("certs");
@@ -330,6 +345,8 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     obj.insert("command_latency_ms_p99".into(), json!(quantile(&latencies, 0.99)));
     obj.insert("commands_received".into(), json!(latencies.len()));
     obj.insert("camera_down_source_fps".into(), json!(source_fps));
+    obj.insert("impairment".into(), json!(impairment));
+    obj.insert("secured".into(), json!(if tls.is_some() { "mutual TLS + access control" } else { "plain tcp" }));
     Ok(r)
 }
 
@@ -354,6 +371,10 @@ pub fn json_layout(r: &Value) -> Value {
 
 pub fn print_table(r: &Value) {
     let f = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
+    for c in ["clean", "netem"] {
+        println!("{c}: link {}, impairment {}, medians of {} runs", r[c]["secured"].as_str().unwrap_or("?"), r[c]["impairment"].as_str().unwrap_or("?"), r[c]["runs"]);
+    }
+    println!();
     println!("| figure | clean | netem (5 % loss, 30±10 ms, 10 Mbit/s) | target (netem) |");
     println!("|---|---|---|---|");
     let row = |label: &str, key: &str, target: &str| println!("| {label} | {} | {} | {target} |", f(&r["clean"][key]), f(&r["netem"][key]));
@@ -505,7 +526,8 @@ mod tests {
         assert_eq!(m["camera_down_fps"], 20.0);
         assert_eq!(m["bandwidth_kbit"]["a"], 2.0);
         assert_eq!(m["bandwidth_kbit"]["b"], 5.0, "over the runs that have it (the lower middle of two)");
-        assert!(m["x"].is_null(), "not a number: no median");
+        assert_eq!(m["x"], "text", "text the runs agree on is kept");
+        assert!(median_of(&[json!({"x": "a"}), json!({"x": "b"})])["x"].is_null());
     }
 
     #[test]

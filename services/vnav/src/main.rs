@@ -208,24 +208,24 @@ enum Cmd {
 enum TopicCmd {
     /// Topics that exist (local) or are flowing (remote).
     List {
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 2.0)]
         window: f64,
     },
     /// Print messages.
     Echo {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(short = 'n', long)]
         count: Option<u64>,
     },
     /// Message rate.
     Hz {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 1.0)]
         window: f64,
         #[arg(short = 'n', long)]
@@ -234,8 +234,8 @@ enum TopicCmd {
     /// Bandwidth.
     Bw {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 1.0)]
         window: f64,
         #[arg(short = 'n', long)]

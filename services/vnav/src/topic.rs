@@ -9,6 +9,43 @@ use anyhow::{Context, Result};
 use vnav_bus::clock::monotonic_ns;
 use vnav_schemas::{Envelope, topics};
 
+/// Across the link: `--remote ENDPOINT…` (a plain link) and/or `--link-config FILE` (a
+/// `[link]` file, e.g. deploy/link/secure-monitor.toml: mutual TLS with the monitor's
+/// identity; its `connect` endpoints unless `--remote` names others). Neither: this host.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct Remote {
+    /// Zenoh endpoints of a vehicle's bridge (tcp/HOST:PORT, tls/HOST:PORT with --link-config).
+    #[arg(long)]
+    pub remote: Vec<String>,
+    /// A `[link]` file for a secured link (its [link.tls] identity, its endpoints).
+    #[arg(long)]
+    pub link_config: Option<std::path::PathBuf>,
+}
+
+impl Remote {
+    pub fn is_local(&self) -> bool {
+        self.remote.is_empty() && self.link_config.is_none()
+    }
+
+    /// A zenoh subscription to `topic` of `vehicle` across the link.
+    fn open(&self, vehicle: &str, topic: &str) -> Result<vnav_link::remote::RemoteTopic> {
+        let Some(path) = &self.link_config else { return vnav_link::remote::RemoteTopic::open(&self.remote, vehicle, topic) };
+        let mut file: vnav_link::config::BridgeFile = vnav_bus::config::load_with_overrides(Some(path), None)?;
+        // A monitor listens nowhere and only reads.
+        file.link.listen.clear();
+        file.link.export.clear();
+        file.link.ground_link = None;
+        if !self.remote.is_empty() {
+            file.link.connect = self.remote.clone();
+        }
+        if file.link.connect.is_empty() {
+            anyhow::bail!("{}: no connect endpoint (give --remote)", path.display());
+        }
+        let cfg = file.link.zenoh_config().with_context(|| format!("link config {}", path.display()))?;
+        vnav_link::remote::RemoteTopic::open_with(&cfg, vehicle, topic)
+    }
+}
+
 /// Where a monitor reads from.
 pub enum Source {
     Local(vnav_bus::RawSubscriber),
@@ -16,14 +53,14 @@ pub enum Source {
 }
 
 impl Source {
-    pub fn open(vehicle: &str, topic: &str, remote: &[String]) -> Result<(Option<vnav_bus::Bus>, Source)> {
-        if remote.is_empty() {
+    pub fn open(vehicle: &str, topic: &str, remote: &Remote) -> Result<(Option<vnav_bus::Bus>, Source)> {
+        if remote.is_local() {
             let spec = topics::spec_by_name(topic).with_context(|| format!("unknown topic {topic:?} (see `vnav topic list`)"))?;
             let bus = vnav_bus::Bus::new(&format!("monitor-{}", std::process::id()), vehicle)?;
             let sub = bus.raw_subscriber(&spec)?;
             Ok((Some(bus), Source::Local(sub)))
         } else {
-            Ok((None, Source::Remote(vnav_link::remote::RemoteTopic::open(remote, vehicle, topic)?)))
+            Ok((None, Source::Remote(remote.open(vehicle, topic)?)))
         }
     }
 
@@ -42,15 +79,16 @@ impl Source {
     }
 }
 
-pub fn list(vehicle: &str, remote: &[String], window: Duration) -> Result<()> {
-    if remote.is_empty() {
+pub fn list(vehicle: &str, remote: &Remote, window: Duration) -> Result<()> {
+    if remote.is_local() {
         for t in vnav_bus::ipc::list_topics(&format!("vnav/{vehicle}"))? {
             let schema = topics::spec_by_name(&t).map(|s| s.schema).unwrap_or("?");
             println!("{t}\t{schema}");
         }
         return Ok(());
     }
-    let r = vnav_link::remote::RemoteTopic::open(remote, vehicle, "**")?;
+    // Under a secured drone's access control `**` matches no grant: name the topics there.
+    let r = remote.open(vehicle, "**")?;
     let mut seen = std::collections::BTreeMap::new();
     let end = Instant::now() + window;
     while let Some(left) = end.checked_duration_since(Instant::now()) {
@@ -65,7 +103,7 @@ pub fn list(vehicle: &str, remote: &[String], window: Duration) -> Result<()> {
     Ok(())
 }
 
-pub fn echo(vehicle: &str, topic: &str, remote: &[String], count: Option<u64>) -> Result<()> {
+pub fn echo(vehicle: &str, topic: &str, remote: &Remote, count: Option<u64>) -> Result<()> {
     let (_bus, src) = Source::open(vehicle, topic, remote)?;
     let mut n = 0;
     while count.is_none_or(|c| n < c) {
@@ -73,7 +111,7 @@ pub fn echo(vehicle: &str, topic: &str, remote: &[String], count: Option<u64>) -
             n += 1;
             let latency = Envelope::parse(&b).map(|(e, _)| monotonic_ns().saturating_sub(e.sent_ns) as f64 / 1e3).ok();
             match vnav_schemas::describe(&b) {
-                Ok(line) => match (remote.is_empty(), latency) {
+                Ok(line) => match (remote.is_local(), latency) {
                     (true, Some(l)) => println!("{line}  [{l:.0} µs]"),
                     _ => println!("{line}"),
                 },
@@ -85,7 +123,7 @@ pub fn echo(vehicle: &str, topic: &str, remote: &[String], count: Option<u64>) -
 }
 
 /// `hz` and `bw`: rate and bandwidth, printed once per `window`.
-pub fn rate(vehicle: &str, topic: &str, remote: &[String], window: Duration, bandwidth: bool, reports: Option<u64>) -> Result<()> {
+pub fn rate(vehicle: &str, topic: &str, remote: &Remote, window: Duration, bandwidth: bool, reports: Option<u64>) -> Result<()> {
     let (_bus, src) = Source::open(vehicle, topic, remote)?;
     let mut done = 0;
     while reports.is_none_or(|r| done < r) {
