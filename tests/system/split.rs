@@ -224,3 +224,45 @@ fn a_10_s_link_cut_mid_mission_holds_returns_and_lands_and_the_onboard_recording
     let _ = std::fs::remove_dir_all(&f.out);
     let _ = std::fs::remove_file(&mcap);
 }
+
+/// Monitoring over the secured link: `vnav topic hz --link-config` with the `monitor`
+/// identity reads the frames of a drone bridge on its shipped config
+/// (deploy/link/drone-onboard.toml: mutual TLS, access control); a plain `--remote` gets none.
+#[test]
+fn a_monitor_reads_the_secured_drones_frames_with_its_certificate_only() {
+    let v = unique_vehicle("mon");
+    let dir = std::env::temp_dir().join(format!("vnav-split-mon-{}", unique_vehicle("d")));
+    let certs = dir.join("certs");
+    std::fs::create_dir_all(&certs).unwrap();
+    crate::security::make_certs(&certs, &["drone", "monitor"]);
+    let port = 28000 + (std::process::id() % 1000) as u16;
+    let file = |role: &str, ext: &str| certs.join(format!("{role}.{ext}")).display().to_string();
+    let tls = |role: &str| {
+        format!("root_ca_certificate = \"{}\", certificate = \"{}\", private_key = \"{}\"", certs.join("ca.pem").display(), file(role, "pem"), file(role, "key"))
+    };
+    let mut c = cmd("vnav-bridge", &v);
+    c.arg("--config").arg(repo().join("deploy/link/drone-onboard.toml"));
+    c.env(vnav_bus::config::OVERRIDES_ENV, format!("link = {{ listen = [\"tls/127.0.0.1:{port}\"], tls = {{ {} }} }}", tls("drone")));
+    let mut bridge = Proc::spawn(c, "bridge-drone");
+    let mut c = cmd("vnav-testpeer", &v);
+    c.args(["pub-frames", "camera/down/frame", "0", "0", "15"]);
+    let frames = Proc::spawn(c, "drone-frames");
+    frames.expect_ready();
+    let monitor = dir.join("monitor.toml");
+    std::fs::write(&monitor, format!("[link]\nmode = \"client\"\nconnect = [\"tls/127.0.0.1:{port}\"]\n[link.tls]\n{}\n", tls("monitor").replace(", ", "\n"))).unwrap();
+
+    let hz = |args: &[&str]| {
+        let mut c = cmd("vnav", &v);
+        c.args(["topic", "hz", "camera/down/frame", "--window", "2", "-n", "3"]).args(args);
+        let o = c.output().unwrap();
+        // The most messages in one window (the first may open before the link is up).
+        let most = String::from_utf8_lossy(&o.stdout).lines().filter_map(|l| l.split('(').nth(1)?.split(' ').next()?.parse::<u64>().ok()).max().unwrap_or(0);
+        (o.status.success(), most, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (ok, secured, err) = hz(&["--link-config", monitor.to_str().unwrap()]);
+    assert!(ok && secured >= 10, "the monitor got {secured} frames in 2 s over the secured link: {err}; bridge: {:?}", bridge.stderr());
+    // Without the certificates: no session at all (an error), or one that gets nothing.
+    let (_, plain, err) = hz(&["--remote", &format!("tcp/127.0.0.1:{port}")]);
+    assert_eq!(plain, 0, "a plain tcp monitor read frames from the secured drone: {err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
