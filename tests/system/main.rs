@@ -12,4 +12,5 @@ mod planning;
 mod records;
 mod security;
 mod sim;
+mod split;
 mod vo;

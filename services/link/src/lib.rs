@@ -14,6 +14,7 @@ pub mod access;
 pub mod bridge;
 pub mod compress;
 pub mod config;
+pub mod ground_link;
 pub mod remote;
 
 pub use config::LinkConfig;
@@ -21,6 +22,15 @@ pub use config::LinkConfig;
 /// The zenoh key of `topic` for `vehicle`.
 pub fn key(vehicle: &str, topic: &str) -> String {
     format!("vnav/{vehicle}/{topic}")
+}
+
+/// The zenoh key expression an import pattern subscribes to: `a/b` → `vnav/<vehicle>/a/b`,
+/// `a/*` → `vnav/<vehicle>/a/**`.
+pub fn import_key(vehicle: &str, pattern: &str) -> String {
+    match pattern.strip_suffix("/*") {
+        Some(stem) => key(vehicle, &format!("{stem}/**")),
+        None => key(vehicle, pattern),
+    }
 }
 
 /// The topic of a zenoh key of `vehicle`, if the key is one of its.

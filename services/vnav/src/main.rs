@@ -2,6 +2,7 @@
 //! and replay, benchmark.
 
 mod bench_bus;
+mod bench_link;
 mod bench_vo;
 mod eval_vo;
 mod features;
@@ -62,9 +63,31 @@ enum Cmd {
         /// UDP port of the simulator ↔ gateway MAVLink link (default: the setup's).
         #[arg(long)]
         mavlink_port: Option<u16>,
-        /// The bridge's zenoh listen port (default: the setup's).
+        /// The bridge's zenoh listen port (default: the setup's; a split's: 7447).
         #[arg(long)]
         link_port: Option<u16>,
+        /// The setup instead of the mission's (with --ground: the drone's side).
+        #[arg(long)]
+        setup: Option<PathBuf>,
+        /// A split flight: the ground PC's deploy file, run as a second host (its own bus),
+        /// the drone's and the ground's bridges meeting over zenoh.
+        #[arg(long)]
+        ground: Option<PathBuf>,
+        /// With --ground: run the drone's and the ground's services in these network
+        /// namespaces (DRONE,GROUND).
+        #[arg(long)]
+        netns: Option<String>,
+        /// With --ground: the drone's address as the ground reaches it.
+        #[arg(long, default_value = "127.0.0.1")]
+        drone_address: String,
+        /// With --ground: the ground's bridge connects here (HOST:PORT, a relay on the ground
+        /// host) instead of the drone's address.
+        #[arg(long)]
+        link_via: Option<String>,
+        /// With --ground: the secured link's certificates from this directory (made by
+        /// deploy/certs/make-certs.sh) instead of the link configs' runs/certs.
+        #[arg(long)]
+        certs: Option<PathBuf>,
     },
     /// Attach read-only to topics, here or across the link.
     Topic {
@@ -158,6 +181,12 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// The ground side of `vnav bench link` (run by it inside the ground's network namespace).
+    #[command(hide = true)]
+    BenchLinkProbe {
+        #[arg(long)]
+        seconds: f64,
+    },
     #[command(hide = true)]
     BenchPeer {
         #[arg(long)]
@@ -179,24 +208,24 @@ enum Cmd {
 enum TopicCmd {
     /// Topics that exist (local) or are flowing (remote).
     List {
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 2.0)]
         window: f64,
     },
     /// Print messages.
     Echo {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(short = 'n', long)]
         count: Option<u64>,
     },
     /// Message rate.
     Hz {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 1.0)]
         window: f64,
         #[arg(short = 'n', long)]
@@ -205,8 +234,8 @@ enum TopicCmd {
     /// Bandwidth.
     Bw {
         topic: String,
-        #[arg(long)]
-        remote: Vec<String>,
+        #[command(flatten)]
+        remote: topic::Remote,
         #[arg(long, default_value_t = 1.0)]
         window: f64,
         #[arg(short = 'n', long)]
@@ -370,6 +399,28 @@ enum BenchCmd {
         #[arg(long, default_value_t = 300)]
         samples: usize,
     },
+    /// The seed's split over a Wi-Fi-like link (two network namespaces, clean and tc netem):
+    /// frame rate and latency per camera on the ground, command latency ground → drone,
+    /// bandwidth per topic. Needs root.
+    Link {
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Seconds measured per link condition.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// The drone's setup (its simulator's scenario).
+        #[arg(long, default_value = "deploy/drone-seed.toml")]
+        setup: PathBuf,
+        /// The drone's link config.
+        #[arg(long, default_value = "deploy/link/drone-seed.toml")]
+        link: PathBuf,
+        /// The ground's link config (the probe's imports, identity and access control).
+        #[arg(long, default_value = "deploy/link/ground-seed.toml")]
+        ground_link: PathBuf,
+        /// Runs per link condition: the figures are their medians.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
 }
 
 fn main() -> Result<()> {
@@ -383,11 +434,23 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port } => {
+        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via, certs } => {
             // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
             let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
+            let split = match ground {
+                Some(ground) => Some(fly::split::Split {
+                    ground,
+                    netns: netns.as_deref().map(fly::split::Split::parse_netns).transpose()?,
+                    drone_address,
+                    port: link_port.unwrap_or(7447),
+                    via: link_via,
+                    certs,
+                }),
+                None if netns.is_some() || certs.is_some() => anyhow::bail!("--netns and --certs need --ground (a split flight)"),
+                None => None,
+            };
             // One line for the operator (and the dashboard's log): what is wrong, with its context.
-            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle })
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split })
                 .unwrap_or_else(|e| {
                     eprintln!("vnav fly: error: {e:#}");
                     std::process::exit(1)
@@ -437,6 +500,15 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
+        Cmd::Bench { what: BenchCmd::Link { json, seconds, setup, link, ground_link, repeats } } => {
+            let r = bench_link::run(&bench_link::Options { seconds, setup, link, ground_link, repeats, vehicle: format!("benchlink{}", std::process::id()) })?;
+            bench_link::print_table(&r);
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&bench_link::json_layout(&r))?)?;
+                println!("wrote {}", p.display());
+            }
+        }
+        Cmd::BenchLinkProbe { seconds } => bench_link::probe(v, seconds)?,
         Cmd::Bench { what: BenchCmd::Bus { json, samples } } => {
             let r = bench_bus::run(&bench_bus::Options { samples, vehicle: format!("bench{}", std::process::id()) })?;
             bench_bus::print_table(&r);

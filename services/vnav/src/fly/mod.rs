@@ -17,6 +17,7 @@
 pub mod flight;
 pub mod mission;
 mod plot;
+pub mod split;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -42,6 +43,10 @@ pub struct Options {
     pub link_port: Option<u16>,
     /// The vehicle name (bus domain) instead of the setup's.
     pub vehicle: Option<String>,
+    /// The setup instead of the mission's (the drone side of a split).
+    pub setup: Option<PathBuf>,
+    /// Fly with the ground PC as a second host (see [`split`]).
+    pub split: Option<split::Split>,
 }
 
 /// Waiting this long (wall) for the services to come up is a failure.
@@ -59,7 +64,7 @@ pub fn run(o: &Options) -> Result<Summary> {
 /// Flies `mission` (paths relative to `root`, or absolute) with `o`'s options (its `mission`
 /// path is not used): the summary and the log.
 pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(Summary, FlightLog)> {
-    let setup_path = root.join(&mission.setup);
+    let setup_path = root.join(o.setup.as_ref().unwrap_or(&mission.setup));
     let out_dir = o.out.clone().unwrap_or_else(|| root.join("runs").join(&mission.name));
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
     // Real time: the gateway logs when each command's setpoint leaves on MAVLink.
@@ -67,8 +72,13 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     if let Some(p) = &latency_log {
         let _ = std::fs::remove_file(p);
     }
-    let deploy = DeployFile::load(&setup_path)?;
-    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port: o.link_port, latency_log: latency_log.clone() };
+    let mut deploy = DeployFile::load(&setup_path)?;
+    if let Some(sp) = &o.split {
+        deploy = split::merge(deploy, DeployFile::load(&root.join(&sp.ground))?, sp, root)?;
+    }
+    // A split's bridges meet at the split's own endpoints.
+    let link_port = if o.split.is_some() { None } else { o.link_port };
+    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port, latency_log: latency_log.clone() };
     let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
@@ -76,6 +86,9 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     // Bad operator input stops here, before a service starts: nothing flies.
     let map = mission::preflight(mission, &deploy, root, scenario.sim.start_position)?;
     let mut deploy = deploy;
+    if let Some(ns) = o.split.as_ref().and_then(|sp| sp.netns.as_ref()) {
+        deploy = split::into_netns(deploy, ns);
+    }
     if let Some(v) = &o.vehicle {
         deploy.deploy.vehicle = v.clone();
     }
