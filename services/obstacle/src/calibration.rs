@@ -5,8 +5,10 @@
 //!
 //! A EuRoC `sensor.yaml` (`resolution: [w, h]`, `intrinsics: [fu, fv, cu,
 //! cv]`) is accepted too, so a recorded EuRoC-layout sequence can be scored
-//! with the calibration it ships with. Distortion is not needed: the detector
-//! only uses the intrinsics for its ROI (see [`crate::roi`]).
+//! with the calibration it ships with. The distortion coefficients (OpenCV's
+//! `k1 k2 p1 p2 [k3]`, EuRoC's `radial-tangential` ones) are kept: the
+//! expansion is measured on undistorted keypoints ([`crate::lens`]). Other
+//! lens models (EuRoC's `equidistant`) are read as no distortion.
 
 use opencv::core::{self, FileNode, Mat};
 use opencv::prelude::*;
@@ -48,18 +50,38 @@ pub fn intrinsics_from_yaml(text: &str) -> Result<CameraIntrinsics, ObstacleErro
             let v = node(name).ok_or_else(|| bad(format!("missing `{name}`")))?.to_i32().map_err(|e| bad(e.to_string()))?;
             u32::try_from(v).map_err(|_| bad(format!("`{name}` negative")))
         };
-        CameraIntrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5], width: int("image_width")?, height: int("image_height")? }
+        let distortion = match node("distortion_coefficients") {
+            Some(d) => distortion(&seq(&d)?)?,
+            None => [0.0; 5],
+        };
+        CameraIntrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5], width: int("image_width")?, height: int("image_height")?, distortion }
     } else if let (Some(i), Some(r)) = (node("intrinsics"), node("resolution")) {
         let (i, r) = (seq(&i)?, seq(&r)?);
         if i.len() != 4 || r.len() != 2 || r.iter().any(|v| !(*v >= 1.0 && *v < 1e5)) {
             return Err(bad("EuRoC sensor.yaml needs intrinsics [fu, fv, cu, cv] and resolution [w, h]"));
         }
-        CameraIntrinsics { fx: i[0], fy: i[1], cx: i[2], cy: i[3], width: r[0] as u32, height: r[1] as u32 }
+        let radtan = node("distortion_model").and_then(|m| m.to_string().ok()).is_none_or(|m| m == "radial-tangential" || m == "plumb_bob");
+        let distortion = match node("distortion_coefficients") {
+            Some(d) if radtan => distortion(&seq(&d)?)?,
+            _ => [0.0; 5],
+        };
+        CameraIntrinsics { fx: i[0], fy: i[1], cx: i[2], cy: i[3], width: r[0] as u32, height: r[1] as u32, distortion }
     } else {
         return Err(bad("neither `camera_matrix` (OpenCV) nor `intrinsics` + `resolution` (EuRoC) found"));
     };
     cam.validate()?;
     Ok(cam)
+}
+
+/// `k1 k2 p1 p2 [k3]` from OpenCV's 4, 5 or more coefficients (the rational
+/// and thin-prism terms beyond k3 must be zero: not modelled).
+fn distortion(d: &[f64]) -> Result<[f64; 5], ObstacleError> {
+    if d.len() < 4 || d[5.min(d.len())..].iter().any(|&k| k != 0.0) || d.iter().any(|k| !k.is_finite()) {
+        return Err(bad(format!("distortion_coefficients {d:?}: want finite k1 k2 p1 p2 [k3]")));
+    }
+    let mut out = [0.0; 5];
+    out[..d.len().min(5)].copy_from_slice(&d[..d.len().min(5)]);
+    Ok(out)
 }
 
 impl CameraIntrinsics {
@@ -74,7 +96,8 @@ impl CameraIntrinsics {
             )));
         }
         // Pixel centres at integer coordinates: (c + 0.5)·s − 0.5.
-        Ok(Self { fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, width, height })
+        // The distortion acts on normalised coordinates: unchanged.
+        Ok(Self { fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, width, height, distortion: self.distortion })
     }
 }
 
@@ -114,7 +137,11 @@ distortion_coefficients: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
         let c = intrinsics_from_yaml(OPENCV).unwrap();
         assert_eq!((c.width, c.height, c.fx, c.fy, c.cx, c.cy), (640, 360, 310.0, 305.0, 320.0, 180.0));
         let e = intrinsics_from_yaml(EUROC).unwrap();
+        assert_eq!(c.distortion, [-0.25, 0.07, 0.0, 0.0, 0.0]);
         assert_eq!((e.width, e.height, e.fx, e.fy, e.cx, e.cy), (752, 480, 458.654, 457.296, 367.215, 248.375));
+        assert_eq!(e.distortion, [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]);
+        assert_eq!(intrinsics_from_yaml(&EUROC.replace("radial-tangential", "equidistant")).unwrap().distortion, [0.0; 5]);
+        assert!(intrinsics_from_yaml(&OPENCV.replace("-0.25, 0.07, 0., 0., 0.", "-0.25, 0.07")).is_err());
         assert!(intrinsics_from_yaml("foo: 1").is_err());
         assert!(intrinsics_from_yaml(&OPENCV.replace("image_width: 640\n", "")).is_err());
         assert!(intrinsics_from_yaml(&OPENCV.replace("3.1e+02", "-3.1e+02")).is_err());

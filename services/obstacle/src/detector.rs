@@ -14,9 +14,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::ObstacleError;
 use crate::expansion::{
-    FreeZones, KeypointMatch, OuterPoints, Point2, SizeAverage, Thresholds, collision_state, convex_hull, free_zones, growing_matches, outer_points, ratio_c,
+    FreeZones, KeypointMatch, OuterPoints, Point2, SizeAverage, SizedPoint, Thresholds, collision_state, convex_hull, free_zones, growing_matches, outer_points, ratio_c,
     ratio_mkp, very_close,
 };
+use crate::lens::{is_distorted, undistort_keypoints};
 use crate::features::{FeatureExtractor, FeatureParams, FrameFeatures, MatchParams, Matcher};
 use crate::roi::{CameraIntrinsics, Roi, diagonal_fov_roi};
 use crate::surface::{Surface, SurfaceParams, approaching_surfaces};
@@ -108,6 +109,10 @@ pub struct ObstacleConfig {
     /// agreement over frames against one-frame coincidences, at the cost of
     /// `confirm_frames − 1` frames of delay.
     pub confirm_frames: usize,
+    /// `Rule::SpeedAdaptive`: measure the expansion on keypoints undistorted
+    /// through the camera's lens model ([`crate::lens`]); the seed's rule
+    /// and the reported hulls and free zones stay in image pixels.
+    pub undistort: bool,
 }
 
 impl Default for ObstacleConfig {
@@ -124,6 +129,7 @@ impl Default for ObstacleConfig {
             very_close_distance_m: 0.5,
             assumed_approach_speed_mps: 1.0,
             hover_speed_mps: 0.2,
+            undistort: true,
             min_interval_s: 0.05,
             max_interval_s: 1.0,
             interval_tolerance: 0.25,
@@ -216,7 +222,8 @@ pub struct Detection {
     /// Linear expansion of the obstacle: the surface fit's scale
     /// (`Rule::SpeedAdaptive`) or √ratio(C) (`Rule::Seed`).
     pub scale: f64,
-    /// Where the obstacle's image expands from (adaptive rule).
+    /// Where the obstacle's image expands from (adaptive rule; in the
+    /// undistorted image when it undistorts).
     pub focus_of_expansion: Option<Point2>,
     /// The focus of expansion lies on the surface (within the vehicle's
     /// half-size): a collision course (`path_gate`; always true otherwise).
@@ -229,6 +236,8 @@ pub struct Detection {
     pub speed_mps: f64,
     /// True when `speed_mps` is `assumed_approach_speed_mps`.
     pub speed_assumed: bool,
+    /// The hulls of Eq. 4.3 in image pixels (ratio(C) is their area ratio
+    /// in the undistorted image when the adaptive rule undistorts).
     pub hull_previous: Vec<Point2>,
     pub hull_current: Vec<Point2>,
     /// `P_l, P_r, P_u, P_d` of the current hull (when it has ≥ 3 vertices).
@@ -354,7 +363,7 @@ impl ObstacleDetector {
                 self.camera.width, self.camera.height
             )));
         }
-        let current = self.extractor.extract(frame, width, height, stride)?;
+        let current = self.extract(frame, width, height, stride)?;
         if self.ring.back().is_some_and(|s| s.stamp_ns >= stamp_ns) {
             self.reset();
         }
@@ -466,29 +475,35 @@ impl ObstacleDetector {
             d.cannot_see = true;
             return Ok(d);
         }
-        let matches = self.matcher.match_frames(previous, current)?;
-        d.matches = matches.len();
-        if matches.len() < self.config.min_matches {
+        let pairs = self.matcher.match_pairs(previous, current)?;
+        d.matches = pairs.len();
+        if pairs.len() < self.config.min_matches {
             d.cannot_see = true;
             return Ok(d);
         }
-        d.growing = growing_matches(&matches).len();
-        let (kept, average): (Vec<KeypointMatch>, SizeAverage) = match self.config.rule {
-            Rule::Seed => (growing_matches(&matches), SizeAverage::Mean),
+        let pick = |a: &[SizedPoint], b: &[SizedPoint]| -> Vec<KeypointMatch> { pairs.iter().map(|&(p, c)| KeypointMatch { previous: a[p], current: b[c] }).collect() };
+        // In image pixels (the reported hulls and free zones), and as
+        // measured (undistorted for the adaptive rule, see `crate::lens`).
+        let matches = pick(&previous.keypoints, &current.keypoints);
+        let measured = if self.measures_undistorted() { pick(&previous.undistorted, &current.undistorted) } else { matches.clone() };
+        let grows = |i: &usize| growing_matches(&measured[*i..=*i]).len() == 1;
+        d.growing = (0..measured.len()).filter(grows).count();
+        let (kept, average): (Vec<usize>, SizeAverage) = match self.config.rule {
+            Rule::Seed => ((0..measured.len()).filter(grows).collect(), SizeAverage::Mean),
             Rule::SpeedAdaptive => {
                 // Fit on all matches (so the background is found and removed
                 // as its own surface), then Eq. 4.2 on the approaching one.
                 // The fastest-expanding surface on a collision course (or
                 // the fastest one, reported but not an obstacle).
-                let surfaces = approaching_surfaces(&matches, &self.config.surface);
-                let on_course = |s: &Surface| !self.config.path_gate || self.on_collision_course(s, &matches);
+                let surfaces = approaching_surfaces(&measured, &self.config.surface);
+                let on_course = |s: &Surface| !self.config.path_gate || self.on_collision_course(s, &measured);
                 let chosen = surfaces.iter().find(|s| on_course(s)).map(|s| (s, true)).or(surfaces.first().map(|s| (s, false)));
                 let kept = match chosen {
                     Some((s, in_path)) => {
                         d.scale = s.scale;
                         d.focus_of_expansion = s.focus_of_expansion();
                         d.in_path = in_path;
-                        growing_matches(&s.inliers.iter().map(|&i| matches[i]).collect::<Vec<_>>())
+                        s.inliers.iter().copied().filter(grows).collect()
                     }
                     None => Vec::new(),
                 };
@@ -496,14 +511,17 @@ impl ObstacleDetector {
             }
         };
         d.hull_points = kept.len();
-        if let Some(r) = ratio_mkp(&kept, average) {
+        let kept_measured: Vec<KeypointMatch> = kept.iter().map(|&i| measured[i]).collect();
+        if let Some(r) = ratio_mkp(&kept_measured, average) {
             d.ratio_mkp = r;
         }
-        d.hull_previous = convex_hull(&kept.iter().map(|m| m.previous.point()).collect::<Vec<_>>());
-        d.hull_current = convex_hull(&kept.iter().map(|m| m.current.point()).collect::<Vec<_>>());
-        if let Some(r) = ratio_c(&d.hull_previous, &d.hull_current) {
+        let hull = |m: &[KeypointMatch], current: bool| convex_hull(&m.iter().map(|k| if current { k.current.point() } else { k.previous.point() }).collect::<Vec<_>>());
+        if let Some(r) = ratio_c(&hull(&kept_measured, false), &hull(&kept_measured, true)) {
             d.ratio_c = r;
         }
+        let kept_image: Vec<KeypointMatch> = kept.iter().map(|&i| matches[i]).collect();
+        d.hull_previous = hull(&kept_image, false);
+        d.hull_current = hull(&kept_image, true);
         if self.config.rule == Rule::Seed {
             d.scale = d.ratio_c.sqrt();
         }
@@ -540,6 +558,15 @@ impl ObstacleDetector {
     /// Detects and describes one frame's ROI without touching the ring
     /// (for evaluation tools that pair frames themselves).
     pub fn extract(&mut self, frame: &[u8], width: usize, height: usize, stride: usize) -> Result<FrameFeatures, ObstacleError> {
-        self.extractor.extract(frame, width, height, stride)
+        let mut f = self.extractor.extract(frame, width, height, stride)?;
+        if self.measures_undistorted() {
+            f.undistorted = undistort_keypoints(&self.camera, &f.keypoints)?;
+        }
+        Ok(f)
+    }
+
+    /// The adaptive rule measures on undistorted keypoints (`undistort`).
+    fn measures_undistorted(&self) -> bool {
+        self.config.rule == Rule::SpeedAdaptive && self.config.undistort && is_distorted(&self.camera)
     }
 }

@@ -85,6 +85,10 @@ impl Default for MatchParams {
 /// (`N×128` CV_32F, row `i` for keypoint `i`) of one frame's ROI.
 pub struct FrameFeatures {
     pub keypoints: Vec<SizedPoint>,
+    /// The same keypoints in the undistorted pinhole image
+    /// ([`crate::lens::undistort_keypoints`]); equal to `keypoints` unless
+    /// the detector undistorts them.
+    pub undistorted: Vec<SizedPoint>,
     pub descriptors: Mat,
 }
 
@@ -189,7 +193,7 @@ impl FeatureExtractor {
         self.sift
             .detect_and_compute(src, &opencv::core::no_array(), &mut kps, &mut descriptors, false)?;
         let (sx, sy) = (roi_img.cols() as f64 / src.cols() as f64, roi_img.rows() as f64 / src.rows() as f64);
-        let keypoints = kps
+        let keypoints: Vec<SizedPoint> = kps
             .iter()
             .map(|k| {
                 let p = k.pt();
@@ -201,7 +205,7 @@ impl FeatureExtractor {
                 )
             })
             .collect();
-        Ok(FrameFeatures { keypoints, descriptors })
+        Ok(FrameFeatures { undistorted: keypoints.clone(), keypoints, descriptors })
     }
 }
 
@@ -229,6 +233,15 @@ impl Matcher {
     /// Matches of `current` keypoints to `previous` ones that pass the
     /// ratio filter (and the symmetric test).
     pub fn match_frames(&self, previous: &FrameFeatures, current: &FrameFeatures) -> Result<Vec<KeypointMatch>, ObstacleError> {
+        Ok(self
+            .match_pairs(previous, current)?
+            .into_iter()
+            .map(|(p, c)| KeypointMatch { previous: previous.keypoints[p], current: current.keypoints[c] })
+            .collect())
+    }
+
+    /// The same matches as `(previous, current)` keypoint indices.
+    pub fn match_pairs(&self, previous: &FrameFeatures, current: &FrameFeatures) -> Result<Vec<(usize, usize)>, ObstacleError> {
         if previous.keypoints.len() < 2 || current.keypoints.len() < 2 {
             return Ok(Vec::new());
         }
@@ -265,8 +278,8 @@ impl Matcher {
             {
                 continue;
             }
-            if let (Some(c), Some(p)) = (current.keypoints.get(qi), previous.keypoints.get(ti)) {
-                out.push(KeypointMatch { previous: *p, current: *c });
+            if qi < current.keypoints.len() && ti < previous.keypoints.len() {
+                out.push((ti, qi));
             }
         }
         Ok(out)

@@ -45,6 +45,13 @@
 //!   fastest-expanding surface that passes is the obstacle. A tree crown the
 //!   vehicle passes under, an object passing beside, a near object sliding
 //!   across the view in sideways flight expand about a point off them.
+//! - **Through the lens** (`undistort`, session 4). The keypoints are
+//!   undistorted with the calibration's distortion coefficients before the
+//!   surface fit, Eq. 4.2-4.7 and the path gate ([`lens`]): the barrel lens
+//!   hid 4-8 % of the expansion excess, so Eq. 4.7 fired at about 0.9 of the
+//!   detection distance (flight: first detection median 0.87-0.93 m instead
+//!   of 1 m), and late enough to miss a wall whose rendered texture runs out
+//!   at 0.6 m. Reported hulls and free zones stay in image pixels.
 //! - **A second reference** (`second_reference_factor` 1.5). When the frame
 //!   at the wanted interval did not fire but its surface expanded by at
 //!   least half the needed excess, the frame 1.5 ×
@@ -129,6 +136,7 @@ pub mod calibration;
 pub mod detector;
 pub mod expansion;
 pub mod features;
+pub mod lens;
 pub mod roi;
 pub mod surface;
 

@@ -27,6 +27,11 @@ pub struct CameraIntrinsics {
     pub cy: f64,
     pub width: u32,
     pub height: u32,
+    /// OpenCV's distortion coefficients `k1, k2, p1, p2, k3` (Eq. B.4; all
+    /// zero: an ideal pinhole). The ROI ignores them; the expansion is
+    /// measured on undistorted keypoints ([`crate::lens`]).
+    #[serde(default)]
+    pub distortion: [f64; 5],
 }
 
 impl CameraIntrinsics {
@@ -46,6 +51,7 @@ impl CameraIntrinsics {
             cy: 0.5 * height as f64,
             width,
             height,
+            distortion: [0.0; 5],
         })
     }
 
@@ -59,7 +65,8 @@ impl CameraIntrinsics {
             && self.cx.is_finite()
             && self.cy.is_finite()
             && (0.0..=self.width as f64).contains(&self.cx)
-            && (0.0..=self.height as f64).contains(&self.cy);
+            && (0.0..=self.height as f64).contains(&self.cy)
+            && self.distortion.iter().all(|k| k.is_finite());
         if ok {
             Ok(())
         } else {
@@ -173,6 +180,7 @@ mod tests {
             cy: 235.0,
             width: 640,
             height: 480,
+            distortion: [0.0; 5],
         };
         let roi = diagonal_fov_roi(&cam, 62.0).unwrap();
         let c = off_axis_deg(&cam, roi.x as f64, roi.y as f64);

@@ -305,3 +305,47 @@ fn detector_and_detection_can_move_between_threads() {
     assert_eq!(serde_json::to_string(&back).unwrap(), json);
     assert_eq!((back.cannot_see, back.roi, back.stamp_ns), (true, d.roi, d.stamp_ns));
 }
+
+/// `img` (an ideal pinhole frame of `cam` without distortion) as the barrel
+/// lens of `cam` images it: each raw pixel samples the ideal pixel its ray goes to.
+fn through_lens(img: &Mat, cam: &vnav_obstacle::CameraIntrinsics) -> Mat {
+    use opencv::core::{Point2f, Vector};
+    use opencv::prelude::*;
+    use opencv::{calib3d, imgproc};
+    let k = Mat::from_slice_2d(&[[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]]).unwrap();
+    let dist = Mat::from_slice(&cam.distortion).unwrap();
+    let raw: Vector<Point2f> = (0..H).flat_map(|y| (0..W).map(move |x| Point2f::new(x as f32, y as f32))).collect();
+    let mut ideal = Vector::<Point2f>::new();
+    calib3d::undistort_points(&raw, &mut ideal, &k, &dist, &opencv::core::no_array(), &k).unwrap();
+    let mut map = Mat::new_rows_cols_with_default(H, W, opencv::core::CV_32FC2, opencv::core::Scalar::all(0.0)).unwrap();
+    for (i, p) in ideal.iter().enumerate() {
+        *map.at_2d_mut::<opencv::core::Vec2f>(i as i32 / W, i as i32 % W).unwrap() = opencv::core::Vec2f::from([p.x, p.y]);
+    }
+    let mut out = Mat::default();
+    imgproc::remap(img, &mut out, &map, &Mat::default(), imgproc::INTER_LINEAR, opencv::core::BORDER_REFLECT, opencv::core::Scalar::all(0.0)).unwrap();
+    out
+}
+
+#[test]
+fn expansion_is_measured_through_the_lens() {
+    // A view expanding by 1.3 about the axis (a wall approached), seen
+    // through the simulator's barrel lens (k1 −0.25, k2 0.07).
+    let cam = vnav_obstacle::CameraIntrinsics { distortion: [-0.25, 0.07, 0.0, 0.0, 0.0], ..camera() };
+    let a = Scene::new("astronaut.png").render(320.0, 180.0, 150.0, 0.0);
+    let (a, b) = (through_lens(&a, &cam), through_lens(&warp_whole(&a, 1.3, 0.0), &cam));
+    let run = |undistort: bool| {
+        let mut det = ObstacleDetector::new(cam, ObstacleConfig { undistort, ..ObstacleConfig::default() }).unwrap();
+        let (w, h) = (W as usize, H as usize);
+        assert!(det.process(&bytes(&a), w, h, w, S, Some(1.0)).unwrap().is_none());
+        det.process(&bytes(&b), w, h, w, S + S / 4, Some(1.0)).unwrap().unwrap()
+    };
+    let (on, off) = (run(true), run(false));
+    // On undistorted keypoints the scale is the surface's; on the raw image
+    // the lens hides part of the excess.
+    assert!((on.scale - 1.3).abs() < 0.02, "undistorted: scale {}", on.scale);
+    assert!(off.scale < on.scale - 0.01, "raw {} vs undistorted {}", off.scale, on.scale);
+    assert!(on.detected && on.hull_points >= 12, "{on:#?}");
+    // The reported hull stays in image pixels, inside the ROI.
+    let r = on.roi;
+    assert!(on.hull_current.iter().all(|p| p.x >= r.x as f64 - 1.0 && p.x <= r.x_end() as f64 + 1.0 && p.y >= r.y as f64 - 1.0 && p.y <= r.y_end() as f64 + 1.0));
+}

@@ -517,6 +517,15 @@ impl Worker {
         Ok(ObstacleDetector::new(self.intr, cfg)?)
     }
 
+    /// A fresh camera for one run (its sensor noise and exposure drift
+    /// seeded from the run's own RNG), so run `i` renders the same frames
+    /// whichever worker thread takes it and whatever ran before: a failure
+    /// can be replayed alone ([`replay`]).
+    fn fresh_camera(&mut self, r: &mut ChaCha8Rng, scene: Scene) -> Result<()> {
+        self.cam = FrontCamera::new(&camera_config(r.random()), Arc::new(scene))?;
+        Ok(())
+    }
+
     fn render(&mut self, pose: &CameraPose) -> Result<()> {
         let stride = self.cam.min_stride();
         self.cam.render(pose, &mut self.buf, stride)?;
@@ -524,7 +533,8 @@ impl Worker {
     }
 
     /// One approach encounter `i`.
-    fn approach(&mut self, i: u64, seed: u64, cfg: ObstacleConfig, keep: Option<&mut Vec<(u64, Vec<u8>, f64)>>) -> Result<Encounter> {
+    /// With `trace`, one line per evaluated frame on stderr (see [`replay`]).
+    fn approach(&mut self, i: u64, seed: u64, cfg: ObstacleConfig, keep: Option<&mut Vec<(u64, Vec<u8>, f64)>>, trace: bool) -> Result<Encounter> {
         let mut r = ChaCha8Rng::seed_from_u64(seed ^ (i.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
         let kind = if i % 10 == 9 { Kind::Textureless } else { Kind::ALL[(i % 5) as usize] };
         let indoor = (i / 10) % 2 == 0;
@@ -539,6 +549,7 @@ impl Worker {
         let pitch0 = if scenario == Scenario::Flight { -r.random_range(0.0..4.0f64).to_radians() * speed } else { 0.0 };
         let mut scene = base.clone();
         scene.obstacles.push(placed.obstacle.clone());
+        self.fresh_camera(&mut r, scene)?;
         let mut det = self.detector(cfg)?;
         let mut e = Encounter { index: i, kind, indoor, scenario, speed, first: None, first_envelope_m: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
         let mut keep = keep;
@@ -563,8 +574,6 @@ impl Worker {
                 let mut s = base.clone();
                 s.obstacles.push(placed.obstacle.translated(Vector3::new(-shift, 0.0, 0.0)));
                 self.cam.set_scene(Arc::new(s));
-            } else if k == 0 {
-                self.cam.set_scene(Arc::new(scene.clone()));
             }
             let (dr, dp) = wobble(t, wob);
             let body = BodyPose::from_euler(Vector3::new(cam_x, 0.0, -alt), dr, pitch0 + dp, 0.0);
@@ -580,6 +589,29 @@ impl Worker {
             }
             let d = det.process(&self.buf, W as usize, H as usize, W as usize, stamp, v_in)?;
             e.frames += 1;
+            if let Some(d) = &d
+                && trace
+            {
+                eprintln!(
+                    "{k:>4} dist {dist:5.2} ttc {:5.2} det {:<5} cs {:<5} path {:<5} scale {:.3}/{:.3} mkp {:.3}/{:.3} C {:.3}/{:.3} dt {:.3} kp {}/{} m {} hull {} zones {:?}",
+                    dist / speed,
+                    d.detected,
+                    d.cannot_see,
+                    d.in_path,
+                    d.scale,
+                    d.thresholds.c.sqrt(),
+                    d.ratio_mkp,
+                    d.thresholds.mkp,
+                    d.ratio_c,
+                    d.thresholds.c,
+                    d.interval_s,
+                    d.keypoints_previous,
+                    d.keypoints_current,
+                    d.matches,
+                    d.hull_points,
+                    d.free_zones.map(|z| [z.tau_l.round(), z.tau_r.round(), z.tau_u.round(), z.tau_d.round()]),
+                );
+            }
             if let Some(d) = d {
                 if (d.detected || d.cannot_see) && dist >= 0.5 {
                     e.flagged_before_half_m = true;
@@ -616,7 +648,8 @@ impl Worker {
     }
 
     /// One 4 s negative segment `i`: the number of alarm onsets and frames.
-    fn negative(&mut self, i: u64, seed: u64, cfg: ObstacleConfig) -> Result<(&'static str, usize, f64)> {
+    /// With `trace`, one line per detected frame on stderr.
+    fn negative(&mut self, i: u64, seed: u64, cfg: ObstacleConfig, trace: bool) -> Result<(&'static str, usize, f64)> {
         let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0xABCD ^ (i.wrapping_mul(0x2545_F491_4F6C_DD1D)));
         let indoor = i % 2 == 0;
         let what = ["passing_beside", "static_hover", "sideways", "open_forward"][(i / 2 % 4) as usize];
@@ -654,9 +687,9 @@ impl Worker {
             }
             _ => {}
         }
-        self.cam.set_scene(Arc::new(scene));
         let mut det = self.detector(cfg)?;
         let wob = [r.random_range(0.002..0.012), r.random_range(0.4..1.5), r.random_range(0.002..0.012), r.random_range(0.4..1.5)];
+        self.fresh_camera(&mut r, scene)?;
         let t0_ns = 5_000_000_000_000_000u64 + i * 100_000_000_000;
         let (mut alarms, mut was) = (0usize, false);
         let n = (duration * FPS) as u64;
@@ -675,6 +708,20 @@ impl Worker {
             if let Some(d) = det.process(&self.buf, W as usize, H as usize, W as usize, stamp, Some(v_fwd))? {
                 if d.detected && !was {
                     alarms += 1;
+                }
+                if d.detected && trace {
+                    eprintln!(
+                        "{k:>4} {what} scale {:.3}/{:.3} mkp {:.3}/{:.3} C {:.3}/{:.3} dt {:.3} hull {} foe {:?}",
+                        d.scale,
+                        d.thresholds.c.sqrt(),
+                        d.ratio_mkp,
+                        d.thresholds.mkp,
+                        d.ratio_c,
+                        d.thresholds.c,
+                        d.interval_s,
+                        d.hull_points,
+                        d.focus_of_expansion
+                    );
                 }
                 was = d.detected;
             }
@@ -732,9 +779,9 @@ pub fn run(o: &Options) -> Result<Value> {
                             break;
                         }
                         if j < o.encounters {
-                            enc.push(w.approach(j as u64, o.seed, cfg, None)?);
+                            enc.push(w.approach(j as u64, o.seed, cfg, None, false)?);
                         } else {
-                            neg.push(w.negative((j - o.encounters) as u64, o.seed, cfg)?);
+                            neg.push(w.negative((j - o.encounters) as u64, o.seed, cfg, false)?);
                         }
                         if (j + 1) % 100 == 0 {
                             eprintln!("  {}/{total} runs, {:.0} s", j + 1, started.elapsed().as_secs_f64());
@@ -755,7 +802,7 @@ pub fn run(o: &Options) -> Result<Value> {
     let mut runs = Vec::new();
     for i in [0u64, 1, 2, 3, 4, 10, 11, 12, 13, 14] {
         let mut frames = Vec::new();
-        w.approach(i, o.seed ^ 0x55, cfg, Some(&mut frames))?;
+        w.approach(i, o.seed ^ 0x55, cfg, Some(&mut frames), false)?;
         runs.push(frames);
     }
     let (cpu_roi, wall_roi) = time_frames(&w, cfg, &runs)?;
@@ -804,6 +851,20 @@ pub fn run(o: &Options) -> Result<Value> {
             }
         }
     }
+    // Table 4.1's other axis: per environment, over the textured obstacles.
+    let mut by_env = serde_json::Map::new();
+    for indoor in [true, false] {
+        let g: Vec<&&Encounter> = textured.iter().filter(|e| e.indoor == indoor).collect();
+        let d = g.iter().filter(|e| e.success()).count();
+        by_env.insert(if indoor { "indoor" } else { "outdoor" }.into(), json!({"situated": g.len(), "detected": d, "failed": g.len() - d, "accuracy_pct": pct(d, g.len())}));
+    }
+    // Where the textured obstacles were first detected: distance in flight,
+    // true time to contact in hover (the obstacle's speed is unknown there).
+    let first_of = |sc: Scenario, ttc: bool| -> Vec<f64> {
+        textured.iter().filter(|e| e.scenario == sc).filter_map(|e| e.first.map(|f| if ttc { f.1 } else { f.0 })).collect()
+    };
+    let (flight_m, hover_s) = (first_of(Scenario::Flight, false), first_of(Scenario::Hover, true));
+    let q3 = |v: &[f64]| json!({"p10": quantile(v, 0.1), "p50": quantile(v, 0.5), "p90": quantile(v, 0.9)});
     let mut neg_rows = serde_json::Map::new();
     for what in ["passing_beside", "static_hover", "sideways", "open_forward"] {
         let g: Vec<_> = neg.iter().filter(|n| n.0 == what).collect();
@@ -839,6 +900,9 @@ pub fn run(o: &Options) -> Result<Value> {
         "frame_wall_ms_full_image_p50": quantile(&wall_full, 0.5),
         "timed_frames": cpu_roi.len(),
         "by_type": Value::Object(by_type),
+        "by_environment": Value::Object(by_env),
+        "first_detection_flight_m": q3(&flight_m),
+        "first_detection_hover_ttc_s": q3(&hover_s),
         "table": rows,
         "negatives": Value::Object(neg_rows),
         "approach_frames": frames,
@@ -891,6 +955,14 @@ pub fn print_table(v: &Value) {
     for (k, t) in v["by_type"].as_object().into_iter().flatten() {
         println!("  {k:<17} situated {:>4}  detected {:>4}  failed {:>4}  accuracy {:>5.1} %", t["situated"].as_u64().unwrap_or(0), t["detected"].as_u64().unwrap_or(0), t["failed"].as_u64().unwrap_or(0), t["accuracy_pct"].as_f64().unwrap_or(f64::NAN));
     }
+    for (k, t) in v["by_environment"].as_object().into_iter().flatten() {
+        println!("  {:<17} situated {:>4}  detected {:>4}  failed {:>4}  accuracy {:>5.1} %  (textured)", k, t["situated"].as_u64().unwrap_or(0), t["detected"].as_u64().unwrap_or(0), t["failed"].as_u64().unwrap_or(0), t["accuracy_pct"].as_f64().unwrap_or(f64::NAN));
+    }
+    let q = |k: &str| {
+        let r = &v[k];
+        format!("{:.2} / {:.2} / {:.2}", r["p10"].as_f64().unwrap_or(f64::NAN), r["p50"].as_f64().unwrap_or(f64::NAN), r["p90"].as_f64().unwrap_or(f64::NAN))
+    };
+    println!("first detection (textured, p10 / p50 / p90): flight {} m; hover {} s to contact", q("first_detection_flight_m"), q("first_detection_hover_ttc_s"));
     println!("negatives:");
     for (k, n) in v["negatives"].as_object().into_iter().flatten() {
         println!("  {k:<15} {:>4} segments {:>6.0} s  alarms {:>3}", n["segments"].as_u64().unwrap_or(0), n["seconds"].as_f64().unwrap_or(0.0), n["alarms"].as_u64().unwrap_or(0));
@@ -912,6 +984,53 @@ pub fn print_table(v: &Value) {
         f("frame_wall_ms_p50"),
         f("frame_wall_ms_full_image_p50"),
     );
+}
+
+/// Replays single runs of `vnav bench obstacle` with a per-frame trace on
+/// stderr: `spec` lists encounter indices (`17`), negative segments (`n17`)
+/// and ranges (`100-120`, `n0-40`), comma-separated. The runs are those of
+/// the full benchmark with the same `seed` (each run seeds its own camera).
+/// Returns the summary line of each run.
+#[cfg_attr(not(test), allow(dead_code))]
+pub fn replay(spec: &str, seed: u64, cfg: ObstacleConfig) -> Result<Vec<String>> {
+    opencv::core::set_num_threads(1)?;
+    let mut w = Worker::new(seed)?;
+    let mut out = Vec::new();
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (neg, range) = match item.strip_prefix('n') {
+            Some(r) => (true, r),
+            None => (false, item),
+        };
+        let parse = |s: &str| s.parse::<u64>().with_context(|| format!("bad run `{item}` in `{spec}`"));
+        let (a, b) = match range.split_once('-') {
+            Some((a, b)) => (parse(a)?, parse(b)?),
+            None => (parse(range)?, parse(range)?),
+        };
+        for i in a..=b {
+            let line = if neg {
+                let (what, alarms, s) = w.negative(i, seed, cfg, true)?;
+                format!("n{i} {what}: {alarms} alarms in {s} s")
+            } else {
+                eprintln!("encounter {i}:");
+                let e = w.approach(i, seed, cfg, None, true)?;
+                format!(
+                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} cannot_see {}/{} max_scale {:.3}",
+                    e.kind.name(),
+                    if e.indoor { "indoor" } else { "outdoor" },
+                    e.scenario,
+                    e.speed,
+                    if e.success() { "ok" } else if e.early() { "EARLY" } else { "MISSED" },
+                    e.first,
+                    e.cannot_see,
+                    e.evaluated,
+                    e.max_scale
+                )
+            };
+            eprintln!("{line}");
+            out.push(line);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -943,6 +1062,22 @@ mod tests {
         assert!((half - 0.5).abs() < 0.05, "{half}");
         // An empty rectangle has no fraction.
         assert!(covered_fraction(model, &pose, &panel, &rect(ul, ul)).is_none());
+    }
+
+    /// Not a test: `VNAV_REPLAY=17,n3 [VNAV_REPLAY_CONFIG=detector.toml]
+    /// cargo test -j 1 --workspace --lib replay_runs -- --ignored --nocapture`
+    /// traces single benchmark runs (see [`replay`]).
+    #[test]
+    #[ignore]
+    fn replay_runs() {
+        let spec = std::env::var("VNAV_REPLAY").unwrap_or_else(|_| "0".into());
+        let cfg = match std::env::var("VNAV_REPLAY_CONFIG") {
+            Ok(p) => toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap(),
+            Err(_) => ObstacleConfig::default(),
+        };
+        for l in replay(&spec, 1, cfg).unwrap() {
+            println!("{l}");
+        }
     }
 
     #[test]
