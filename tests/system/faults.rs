@@ -262,7 +262,7 @@ fn bad_operator_input_is_refused_with_one_clear_line_and_nothing_flies() {
     // Missions outside the map (20 x 14 m from (-2.5, -4.5)) or on its block of shelving.
     refused(&s, &s.mission("goal_out", None, None, "start = [0.0, 0.0]\ngoal = [40.0, 2.0]"), &["goal point (40.00, 2.00) is outside the map"]);
     refused(&s, &s.mission("start_out", None, None, "start = [-9.0, 0.0]\ngoal = [14.5, 2.0]"), &["start point (-9.00, 0.00) is outside the map"]);
-    refused(&s, &s.mission("goal_block", None, None, "start = [0.0, 0.0]\ngoal = [6.5, 0.0]"), &["goal point (6.50, 0.00)", "not free"]);
+    refused(&s, &s.mission("goal_block", None, None, "start = [0.0, 0.0]\ngoal = [6.5, 0.0]"), &["goal point (6.50, 0.00)", "in an obstacle"]);
     // A missing calibration file.
     let setup = std::fs::read_to_string(repo().join("deploy/sim.toml"))
         .unwrap()
