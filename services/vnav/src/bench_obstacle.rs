@@ -66,6 +66,21 @@ use vnav_sim::render::{
 
 use crate::stats::quantile;
 
+/// A traced frame's expansion against its thresholds: scale, ratio(mkp) (Eq. 4.5) and
+/// ratio(C) (Eq. 4.6), each as measured/threshold, and the frame interval.
+fn trace_ratios(d: &Detection) -> String {
+    format!(
+        "scale {:.3}/{:.3} mkp {:.3}/{:.3} C {:.3}/{:.3} dt {:.3}",
+        d.scale,
+        d.thresholds.c.sqrt(),
+        d.ratio_mkp,
+        d.thresholds.mkp,
+        d.ratio_c,
+        d.thresholds.c,
+        d.interval_s
+    )
+}
+
 pub struct Options {
     /// Approach encounters (textured and textureless, both scenarios).
     pub encounters: usize,
@@ -593,18 +608,12 @@ impl Worker {
                 && trace
             {
                 eprintln!(
-                    "{k:>4} dist {dist:5.2} ttc {:5.2} det {:<5} cs {:<5} path {:<5} scale {:.3}/{:.3} mkp {:.3}/{:.3} C {:.3}/{:.3} dt {:.3} kp {}/{} m {} hull {} zones {:?}",
+                    "{k:>4} dist {dist:5.2} ttc {:5.2} det {:<5} cs {:<5} path {:<5} {} kp {}/{} m {} hull {} zones {:?}",
                     dist / speed,
                     d.detected,
                     d.cannot_see,
                     d.in_path,
-                    d.scale,
-                    d.thresholds.c.sqrt(),
-                    d.ratio_mkp,
-                    d.thresholds.mkp,
-                    d.ratio_c,
-                    d.thresholds.c,
-                    d.interval_s,
+                    trace_ratios(d),
                     d.keypoints_previous,
                     d.keypoints_current,
                     d.matches,
@@ -710,18 +719,7 @@ impl Worker {
                     alarms += 1;
                 }
                 if d.detected && trace {
-                    eprintln!(
-                        "{k:>4} {what} scale {:.3}/{:.3} mkp {:.3}/{:.3} C {:.3}/{:.3} dt {:.3} hull {} foe {:?}",
-                        d.scale,
-                        d.thresholds.c.sqrt(),
-                        d.ratio_mkp,
-                        d.thresholds.mkp,
-                        d.ratio_c,
-                        d.thresholds.c,
-                        d.interval_s,
-                        d.hull_points,
-                        d.focus_of_expansion
-                    );
+                    eprintln!("{k:>4} {what} {} hull {} foe {:?}", trace_ratios(&d), d.hull_points, d.focus_of_expansion);
                 }
                 was = d.detected;
             }
