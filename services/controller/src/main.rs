@@ -218,6 +218,12 @@ impl Replan {
     }
 }
 
+/// Land and Abort: a path of one waypoint where the UAV is; reaching it ends the path, and
+/// the end of a path is the landing.
+fn land_here(ctl: &mut Controller, p: &PoseEstimate) {
+    ctl.set_path(vec![Waypoint { x: p.position[0], y: p.position[1], z: p.position[2], psi: p.attitude[2] }]);
+}
+
 fn to_obstacle(o: &vnav_schemas::ObstacleState) -> ObstacleState {
     let z = o.free_zones;
     ObstacleState {
@@ -281,6 +287,11 @@ fn main() -> Result<()> {
     // (mission id, path id) of the path flown, and the (target index, length) checkpointed.
     let mut flying: Option<(u64, u64)> = None;
     let mut saved: Option<(usize, usize)> = None;
+    // An Abort forgets its mission: a path of it that comes later (the planner's answer to
+    // the plan, still on its way) is not flown.
+    let mut aborted: Option<u64> = None;
+    // Land or Abort before there was a pose to land at: land at the first one.
+    let mut land_at_first_pose = false;
 
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     node.run(&[&vo, &truth, &paths, &obstacles, &vehicle, &commands], Some(period), |event, _status| {
@@ -317,7 +328,11 @@ fn main() -> Result<()> {
             }
             Event::Input(2) => {
                 // The path being flown, again (a restarted planner republishes it): nothing new.
-                if let Some(p) = paths.latest()?.filter(|p| flying != Some((p.mission_id, p.path_id))) {
+                let latest = paths.latest()?;
+                if let Some(p) = latest.as_ref().filter(|p| aborted == Some(p.mission_id)) {
+                    tracing::info!("path {} of the aborted mission {}: not flown", p.path_id, p.mission_id);
+                }
+                if let Some(p) = latest.filter(|p| flying != Some((p.mission_id, p.path_id)) && aborted != Some(p.mission_id)) {
                     let was = planned;
                     planned = (p.planner != "waypoints").then_some((p.mission_id, p.path_id));
                     let replanned = matches!((was, planned), (Some((m, id)), Some((m2, id2))) if m == m2 && id != id2);
@@ -366,17 +381,20 @@ fn main() -> Result<()> {
                             paused = rest.filter(|r| !r.is_empty());
                         }
                         MissionAction::Resume | MissionAction::Start => {
-                            if let Some(r) = paused.take() {
+                            if aborted == Some(c.mission_id) {
+                                tracing::warn!("{:?} of the aborted mission {} ignored", c.action, c.mission_id);
+                            } else if let Some(r) = paused.take() {
                                 ctl.set_path(r);
                             }
                         }
                         MissionAction::Land | MissionAction::Abort => {
                             if c.action == MissionAction::Abort {
                                 paused = None;
+                                aborted = Some(c.mission_id);
                             }
-                            if let Some(p) = here {
-                                let psi = p.attitude[2];
-                                ctl.set_path(vec![Waypoint { x: p.position[0], y: p.position[1], z: p.position[2], psi }]);
+                            match here {
+                                Some(p) => land_here(&mut ctl, &p),
+                                None => land_at_first_pose = true,
                             }
                         }
                     }
@@ -404,6 +422,10 @@ fn main() -> Result<()> {
         };
         if tick {
             last_tick = Some(now);
+        }
+        if land_at_first_pose && let Some(p) = poses.last.as_ref().map(|s| s.pose) {
+            land_at_first_pose = false;
+            land_here(&mut ctl, &p);
         }
         if let Some(dt) = dt {
                 let pose = poses.fresh(now, pose_timeout).map(|mut p| {

@@ -251,7 +251,9 @@ impl Dashboard {
     /// Everything a browser that connects now needs to draw: the tracks so far, the last of
     /// each state topic, every service's health and the last link report.
     pub fn snapshot(&self) -> Value {
-        let link: serde_json::Map<String, Value> = self.stats.iter().map(|(k, s)| (k.clone(), s.report.clone())).collect();
+        // A topic heard before the first report has no figures yet: left out, not null.
+        let link: serde_json::Map<String, Value> =
+            self.stats.iter().filter(|(_, s)| !s.report.is_null()).map(|(k, s)| (k.clone(), s.report.clone())).collect();
         json!({
             "type": "snapshot",
             "tracks": {
@@ -407,5 +409,18 @@ mod tests {
         let r = d.link_report(3_000_000_000).unwrap();
         assert_eq!(r["topics"]["vo/pose"]["rate_hz"], 0.0);
         assert_eq!(r["topics"]["vo/pose"]["age_ms"], 2000);
+    }
+
+    #[test]
+    fn a_topic_heard_before_the_first_link_report_is_not_in_the_snapshot_link_table() {
+        let mut d = dash();
+        d.on_message("vo/pose", &encode(&VoPose::default(), 0), 0).unwrap();
+        // A browser that connects now: no null rows (the page read null.age_ms).
+        let s = d.snapshot();
+        assert!(s["link"].as_object().is_some_and(|l| l.values().all(|r| !r.is_null())), "{}", s["link"]);
+        assert!(s["link"].get("vo/pose").is_none());
+        assert!(d.link_report(0).is_none());
+        d.link_report(1_000_000_000).unwrap();
+        assert_eq!(d.snapshot()["link"]["vo/pose"]["count"], 1);
     }
 }

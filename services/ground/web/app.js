@@ -117,7 +117,7 @@ function renderHealth() {
   $('n-services').textContent = rows.length;
 }
 function renderLink(topics) {
-  $('link').innerHTML = Object.entries(topics).sort().map(([t, r]) => {
+  $('link').innerHTML = Object.entries(topics).filter(([, r]) => r).sort().map(([t, r]) => {
     const cls = r.age_ms == null || r.age_ms > 2000 ? 'bad' : '';
     return `<tr data-topic="${t}"><td>${t}</td><td>${r.rate_hz}</td><td>${r.kbit_s}</td><td class="${cls}">${r.age_ms ?? '-'}</td><td>${r.dropped}</td></tr>`;
   }).join('');
