@@ -12,14 +12,18 @@
 //!   finds, 40-60 % along them: a person (one of the photographs, a 0.6 × 1.8 m panel
 //!   facing the UAV), a textured box or a textured pillar, with the real detector in the
 //!   loop. Success = landed within the mission's tolerance of the goal (truth) without
-//!   touching anything; an encounter is avoided when the UAV did not touch that obstacle
-//!   and the mission succeeded (an encounter whose mission failed for any reason counts as
-//!   failed); drift = VO's horizontal error at the end.
+//!   touching anything. Each unmapped obstacle is an encounter judged on its own: failed
+//!   when the UAV touched it (came closer than its radius), avoided when it came within
+//!   2 m and did not touch it, or when its mission succeeded; an obstacle never come near
+//!   on a mission that failed before it is "not reached" and counted apart. The older
+//!   count, where a failed mission fails all its encounters, is printed beside it.
+//!   Drift = VO's horizontal error at the end.
 //!
 //! JSON (`--json`, rewritten after every mission so a long run can be read while it goes):
 //! `{"latency_ms_p50", "latency_ms_p99", "missions", "mission_success_pct",
 //! "final_error_m_median", "avoidance_encounters", "avoidance_success_pct"}` plus
-//! `vo_drift_m_median`, `latency_samples`, `missions_flown`, `per_mission` and `machine`.
+//! `avoidance_not_reached`, `avoidance_success_pct_by_mission`, `vo_drift_m_median`,
+//! `latency_samples`, `missions_flown`, `per_mission` and `machine`.
 
 use std::path::PathBuf;
 
@@ -199,7 +203,7 @@ pub fn run(o: &Options) -> Result<Value> {
     let queue = std::sync::Mutex::new(todo.into_iter());
     let flown = std::sync::Mutex::new(Vec::<Flown>::new());
     let write_json = |flown: &[Flown]| -> Result<Value> {
-        let v = figures(planned, &latencies, flown);
+        let v = figures(planned, &latencies, flown, base_mission.vehicle_radius_m);
         if let Some(p) = &o.json {
             std::fs::write(p, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", p.display()))?;
         }
@@ -246,11 +250,25 @@ pub fn run(o: &Options) -> Result<Value> {
 }
 
 /// The benchmark's figures over the missions flown so far.
-fn figures(planned: usize, latencies: &[f64], flown: &[Flown]) -> Value {
+fn figures(planned: usize, latencies: &[f64], flown: &[Flown], radius: f64) -> Value {
     let (mut ok, mut errors, mut drifts, mut encounters, mut avoided) = (0usize, Vec::new(), Vec::new(), 0usize, 0usize);
+    let (mut not_reached, mut missions_all_avoided) = (0usize, 0usize);
     let mut per = Vec::new();
     for f in flown {
-        encounters += f.unmapped.len();
+        // Each unmapped obstacle is one encounter, judged on its own: hit when the UAV came
+        // closer than its radius (what fails a mission), avoided when it came near and did
+        // not hit, or passed it on a mission that succeeded. An obstacle the UAV never came
+        // near on a mission that failed first (or did not fly) was not reached: no encounter.
+        for &j in &f.unmapped {
+            let closest = f.summary.as_ref().and_then(|s| s.closest_m.get(j).copied().flatten());
+            let success = f.summary.as_ref().is_some_and(|s| s.success);
+            match closest {
+                Some(c) if c < radius => encounters += 1,
+                Some(c) if c < crate::fly::flight::NEAR_M => (encounters, avoided) = (encounters + 1, avoided + 1),
+                _ if success => (encounters, avoided) = (encounters + 1, avoided + 1),
+                _ => not_reached += 1,
+            }
+        }
         match &f.summary {
             Some(s) => {
                 ok += s.success as usize;
@@ -260,10 +278,9 @@ fn figures(planned: usize, latencies: &[f64], flown: &[Flown]) -> Value {
                 if let Some(d) = s.vo_final_error_xy_m {
                     drifts.push(d);
                 }
-                // Touching one obstacle fails the mission (`success`), so a successful
-                // mission avoided each of its encounters.
+                // The older, stricter count: a mission's encounters all fail with it.
                 if s.success {
-                    avoided += f.unmapped.len();
+                    missions_all_avoided += f.unmapped.len();
                 }
                 per.push(json!({"mission": f.index, "success": s.success, "final_error_m": s.final_error_m, "vo_drift_m": s.vo_final_error_xy_m,
                     "unmapped_closest_m": f.unmapped.iter().map(|&j| s.closest_m.get(j).copied().flatten()).collect::<Vec<_>>(),
@@ -285,6 +302,8 @@ fn figures(planned: usize, latencies: &[f64], flown: &[Flown]) -> Value {
         "final_error_m_median": med(&errors),
         "avoidance_encounters": encounters,
         "avoidance_success_pct": pct(avoided, encounters),
+        "avoidance_not_reached": not_reached,
+        "avoidance_success_pct_by_mission": pct(missions_all_avoided, flown.iter().map(|f| f.unmapped.len()).sum()),
         "vo_drift_m_median": med(&drifts),
         "per_mission": per,
         "machine": crate::plan::machine(),
@@ -305,4 +324,59 @@ pub fn print_table(v: &Value) {
     println!("| VO drift at the end, median (m) | {} | |", f("vo_drift_m_median"));
     println!("| unmapped frontal obstacles on the paths | {} | ≥ 200 |", v["avoidance_encounters"]);
     println!("| avoided (%) | {} | ≥ 99 |", f("avoidance_success_pct"));
+    println!("| not reached (mission failed before) | {} | |", v["avoidance_not_reached"]);
+    println!("| avoided, counting a failed mission's encounters all failed (%) | {} | |", f("avoidance_success_pct_by_mission"));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fly::flight::Summary;
+
+    fn flown(index: usize, success: bool, closest: Vec<Option<f64>>, unmapped: Vec<usize>) -> Flown {
+        let s = Summary {
+            success,
+            landed: true,
+            distance_m: 10.0,
+            flight_time_s: 30.0,
+            final_error_m: Some(0.1),
+            vo_final_error_xy_m: Some(0.05),
+            vo_final_error_z_m: Some(0.01),
+            vo_final_error_pct: Some(0.5),
+            obstacles_near: 0,
+            obstacles_hit: 0,
+            detections: 0,
+            avoidance_manoeuvres: 0,
+            min_clearance_m: None,
+            closest_m: closest,
+            collided: !success,
+            replans: 0,
+            vo_degraded_frames: 0,
+            vo_lost_frames: 0,
+            latency_ms_p50: None,
+            latency_ms_p99: None,
+        };
+        Flown { index, summary: Some(s), error: None, unmapped }
+    }
+
+    #[test]
+    fn each_encounter_is_judged_on_its_own() {
+        let runs = vec![
+            // Both avoided.
+            flown(0, true, vec![None, Some(0.8), Some(1.5)], vec![1, 2]),
+            // One touched (0.2 < 0.3 m radius), the other passed at 0.7 m.
+            flown(1, false, vec![None, Some(0.2), Some(0.7)], vec![1, 2]),
+            // Failed before the second was come near: not reached.
+            flown(2, false, vec![None, Some(0.1), Some(3.0)], vec![1, 2]),
+            // Did not fly at all.
+            Flown { index: 3, summary: None, error: Some("no".into()), unmapped: vec![1] },
+        ];
+        let v = figures(4, &[], &runs, 0.3);
+        assert_eq!(v["avoidance_encounters"], 5);
+        assert_eq!(v["avoidance_success_pct"], 60.0);
+        assert_eq!(v["avoidance_not_reached"], 2);
+        // The strict count: only mission 0's two of all seven.
+        assert!((v["avoidance_success_pct_by_mission"].as_f64().unwrap() - 200.0 / 7.0).abs() < 1e-9);
+        assert_eq!(v["mission_success_pct"], 25.0);
+    }
 }

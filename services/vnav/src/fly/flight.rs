@@ -101,6 +101,8 @@ pub struct FlightLog {
     pub plans: Vec<Vec<[f64; 3]>>,
     /// Stamps of `obstacle/state` detections.
     detections: Vec<u64>,
+    /// Every evaluated frontal frame (stamp, CSV row after `t_s`), for `obstacle.csv`.
+    obstacle_frames: Vec<(u64, String)>,
     /// Controller entered Avoid at these stamps.
     avoid_starts: Vec<u64>,
     in_avoid: bool,
@@ -159,6 +161,27 @@ impl FlightLog {
         self.events.push((t_ns, "detection", detail));
         self.detections.push(t_ns);
     }
+    /// One `obstacle/state` (detection or not) for `obstacle.csv`.
+    pub fn obstacle_frame(&mut self, s: &vnav_schemas::ObstacleState) {
+        let z = &s.free_zones;
+        let row = format!(
+            "{},{},{:.4},{:.4},{},{:.0},{:.0},{:.0},{:.0},{:.2}",
+            s.detected as u8, s.cannot_see as u8, s.ratio_mkp, s.ratio_c, s.very_close as u8, z.left, z.right, z.up, z.down, s.processing_ms
+        );
+        self.obstacle_frames.push((s.stamp.stamp_ns, row));
+    }
+
+    /// Every evaluated frontal frame as CSV, the columns of `vnav eval obstacle` with the
+    /// time on the tracks' time base: what the detector saw between its detections.
+    pub fn obstacle_csv(&self) -> String {
+        let t0 = self.truth.first().map_or(0, |q| q.t_ns);
+        let mut s = String::from("t_s,detected,cannot_see,ratio_mkp,ratio_c,very_close,free_l_px,free_r_px,free_u_px,free_d_px,processing_ms\n");
+        for (t, row) in &self.obstacle_frames {
+            s.push_str(&format!("{:.3},{row}\n", (*t as f64 - t0 as f64) * 1e-9));
+        }
+        s
+    }
+
     pub fn controller_mode(&mut self, t_ns: u64, mode: ControlMode, waypoint: u32) {
         if self.last_mode != Some((mode, waypoint)) {
             self.events.push((t_ns, "controller", format!("{mode:?} waypoint {waypoint}")));
@@ -313,6 +336,26 @@ mod tests {
     fn box_at(n: f64, e: f64, yaw_deg: f64) -> Footprint {
         let o: ObstacleSpec = toml::from_str(&format!("kind = 'box'\nlength = 2.0\nwidth = 1.0\nheight = 2.0\nposition = [{n}, {e}, 0.0]\nyaw_deg = {yaw_deg}\n")).unwrap();
         Footprint::of(&o)
+    }
+
+    #[test]
+    fn obstacle_csv_has_one_row_per_evaluated_frame_on_the_tracks_time_base() {
+        let mut log = FlightLog::default();
+        log.truth.push(TrackPoint { t_ns: 1_000_000_000, p: [0.0; 3] });
+        let mut o = vnav_schemas::ObstacleState { detected: true, ratio_mkp: 1.25, ratio_c: 1.8, ..Default::default() };
+        o.stamp.stamp_ns = 1_500_000_000;
+        o.free_zones.left = 12.0;
+        log.obstacle_frame(&o);
+        o.detected = false;
+        o.cannot_see = true;
+        o.stamp.stamp_ns = 1_600_000_000;
+        log.obstacle_frame(&o);
+        let csv = log.obstacle_csv();
+        let rows: Vec<&str> = csv.lines().collect();
+        assert_eq!(rows.len(), 3, "{csv}");
+        assert!(rows[0].starts_with("t_s,detected,cannot_see,ratio_mkp,ratio_c"));
+        assert!(rows[1].starts_with("0.500,1,0,1.2500,1.8000,0,12,"), "{}", rows[1]);
+        assert!(rows[2].starts_with("0.600,0,1,"), "{}", rows[2]);
     }
 
     #[test]

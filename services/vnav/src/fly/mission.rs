@@ -161,6 +161,23 @@ pub struct FlyOptions {
     pub link_port: Option<u16>,
     /// The gateway's latency tap (`latency_log`): exposure → setpoint on the wire.
     pub latency_log: Option<std::path::PathBuf>,
+    /// The obstacle detector's calibration: the scenario's own frontal camera
+    /// ([`write_front_calibration`]), whatever its size.
+    pub front_calibration: Option<std::path::PathBuf>,
+}
+
+/// The simulated frontal camera's calibration, as `vnav-sim` writes it for that scenario
+/// (byte for byte), into `dir/front_camera.yaml`, before the simulator starts: the detector then measures with the lens it looks through, at the
+/// scenario's resolution (a 16:9 640×360 frontal camera is not a rescaled 4:3 one).
+/// `None` when the scenario has no frontal camera.
+pub fn write_front_calibration(scenario: &vnav_sim::scenario::Scenario, dir: &Path) -> Result<Option<std::path::PathBuf>> {
+    let Some(cc) = scenario.front_camera() else { return Ok(None) };
+    let k = cc.intrinsics().context("the scenario's frontal camera")?;
+    let yaml = vnav_sim::render::camera::PinholeCamera::new(k, cc.distortion).to_opencv_yaml();
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let path = std::path::absolute(dir.join("front_camera.yaml"))?;
+    std::fs::write(&path, yaml).with_context(|| format!("writing {}", path.display()))?;
+    Ok(Some(path))
 }
 
 fn is(s: &ServiceSpec, command: &str) -> bool {
@@ -222,6 +239,11 @@ pub fn derive_setup(mut deploy: DeployFile, mission: &MissionSpec, opts: FlyOpti
         if is(s, "vnav-planner") {
             set(s, "pose_source", pose_source);
         }
+        if is(s, "vnav-obstacle")
+            && let Some(p) = &opts.front_calibration
+        {
+            set(s, "calibration", p.to_string_lossy().into_owned());
+        }
         if is(s, "vnav-gateway")
             && let Some(p) = &opts.latency_log
         {
@@ -263,6 +285,25 @@ mod tests {
 
     fn mission() -> MissionSpec {
         MissionSpec::from_toml_str("[mission]\nname = 'm'\nscenario = 'deploy/scenarios/b.toml'\nmap = 'deploy/maps/x.yaml'\ngoal = [5.0, 3.0]\n").unwrap()
+    }
+
+    #[test]
+    fn the_detector_gets_the_scenario_frontal_camera_calibration() {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let hall = crate::sim_export::load_scenario(&root.join("deploy/scenarios/hall.toml")).unwrap();
+        let dir = std::env::temp_dir().join(format!("vnav-front-calib-{}", std::process::id()));
+        let path = write_front_calibration(&hall, &dir).unwrap().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        // What the detector reads, at the scenario's size and 92° diagonal field of view.
+        let cam = vnav_obstacle::calibration::intrinsics_from_yaml(&text).unwrap();
+        let cc = hall.front_camera().unwrap();
+        assert_eq!((cam.width, cam.height), (cc.width, cc.height));
+        let half_diag = (cam.width as f64).hypot(cam.height as f64) / 2.0;
+        assert!(((half_diag / cam.fx).atan().to_degrees() * 2.0 - 92.0).abs() < 0.5, "fx {}", cam.fx);
+        let d: DeployFile = toml::from_str(&format!("{SETUP}\n[[service]]\nname = 'obstacle'\ncommand = 'vnav-obstacle'\n")).unwrap();
+        let d = derive_setup(d, &mission(), FlyOptions { front_calibration: Some(path.clone()), ..Default::default() }).unwrap();
+        assert_eq!(d.services[3].set["calibration"].as_str(), Some(path.to_str().unwrap()));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

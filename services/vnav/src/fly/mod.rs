@@ -52,6 +52,8 @@ pub struct Options {
 /// Waiting this long (wall) for the services to come up is a failure.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(120);
 const PATH_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long the setup stays up after the flight ended (see [`fly_mission`]).
+const FINAL_STATE_LINGER: Duration = Duration::from_millis(750);
 const ARM_TIMEOUT: Duration = Duration::from_secs(60);
 
 pub fn run(o: &Options) -> Result<Summary> {
@@ -78,9 +80,10 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     }
     // A split's bridges meet at the split's own endpoints.
     let link_port = if o.split.is_some() { None } else { o.link_port };
-    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port, latency_log: latency_log.clone() };
-    let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;
     let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
+    let front_calibration = mission::write_front_calibration(&scenario, &out_dir)?;
+    let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port, latency_log: latency_log.clone(), front_calibration };
+    let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;
     let obstacles: Vec<Footprint> = scenario.world.obstacles.iter().map(Footprint::of).collect();
     let map_path = mission.map.as_ref().map(|m| root.join(m));
     // Bad operator input stops here, before a service starts: nothing flies.
@@ -111,6 +114,11 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
         std::thread::spawn(move || launch::run(&deploy, &root, None, &stop))
     };
     let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
+    // The landing is seen here first, on the local bus: the setup stays up a moment so the
+    // bridge also gets the landed, disarmed state to a ground station watching the flight.
+    if flown.is_ok() && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(FINAL_STATE_LINGER);
+    }
     services_stop.store(true, Ordering::Relaxed);
     let launched = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))?;
     let (mut log, landed) = flown?;
@@ -125,6 +133,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     plot::write_svg(&svg, &title, &log, &obstacles, map.as_ref(), mission.goal_ne()).with_context(|| format!("writing {}", svg.display()))?;
     std::fs::write(out_dir.join("flight.csv"), log.to_csv())?;
     std::fs::write(out_dir.join("events.csv"), log.events_csv())?;
+    std::fs::write(out_dir.join("obstacle.csv"), log.obstacle_csv())?;
     let json = serde_json::to_string_pretty(&s)?;
     std::fs::write(out_dir.join("summary.json"), &json)?;
     if let Some(p) = &o.json {
@@ -199,6 +208,9 @@ fn watch(
             }
         }
         while let Some(s) = obstacle.recv()? {
+            if phase == Phase::Flying {
+                log.obstacle_frame(&s);
+            }
             if s.detected && phase == Phase::Flying {
                 let z = &s.free_zones;
                 let detail = format!(
