@@ -16,8 +16,8 @@
 //! `max_features` keeps the strongest responses (SIFT's `nfeatures`), which
 //! bounds the N² brute-force matching.
 
-use opencv::core::{DMatch, KeyPoint, Mat, Ptr, Size, Vector};
-use opencv::features2d::{BFMatcher, SIFT};
+use opencv::core::{KeyPoint, Mat, Ptr, Size, Vector};
+use opencv::features2d::SIFT;
 use opencv::imgproc;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -211,7 +211,6 @@ impl FeatureExtractor {
 
 /// Brute-force L2 matcher with the ratio filter (Algorithm 4, Eq. 4.1).
 pub struct Matcher {
-    bf: BFMatcher,
     params: MatchParams,
 }
 
@@ -220,10 +219,7 @@ impl Matcher {
         if !(params.ratio > 0.0 && params.ratio <= 1.0) {
             return Err(ObstacleError::InvalidInput(format!("distance ratio {} outside (0, 1]", params.ratio)));
         }
-        Ok(Self {
-            bf: BFMatcher::new(opencv::core::NORM_L2, false)?,
-            params,
-        })
+        Ok(Self { params })
     }
 
     pub fn params(&self) -> &MatchParams {
@@ -241,46 +237,75 @@ impl Matcher {
     }
 
     /// The same matches as `(previous, current)` keypoint indices.
+    ///
+    /// One distance matrix serves both directions: each current keypoint's
+    /// two nearest previous ones (Eq. 4.1) and, for the symmetric test, each
+    /// previous keypoint's nearest current one. `cv::batchDistance` is what
+    /// `BFMatcher` computes its distances with, and ties go to the lower index
+    /// as there, so the matches are those of `knnMatch(k = 2)` plus a reverse
+    /// `match`, for half the distance computations (the matcher's main cost).
     pub fn match_pairs(&self, previous: &FrameFeatures, current: &FrameFeatures) -> Result<Vec<(usize, usize)>, ObstacleError> {
-        if previous.keypoints.len() < 2 || current.keypoints.len() < 2 {
+        let (np, nc) = (previous.keypoints.len(), current.keypoints.len());
+        if np < 2 || nc < 2 {
             return Ok(Vec::new());
         }
-        let mut knn = Vector::<Vector<DMatch>>::new();
-        self.bf
-            .knn_train_match(&current.descriptors, &previous.descriptors, &mut knn, 2, &opencv::core::no_array(), false)?;
-        let reverse_best: Option<Vec<i32>> = if self.params.symmetric {
-            let mut rev = Vector::<DMatch>::new();
-            self.bf
-                .train_match(&previous.descriptors, &current.descriptors, &mut rev, &opencv::core::no_array())?;
-            let mut best = vec![-1; previous.keypoints.len()];
-            for d in rev.iter() {
-                if let Some(b) = best.get_mut(d.query_idx as usize) {
-                    *b = d.train_idx;
+        if previous.descriptors.rows() as usize != np || current.descriptors.rows() as usize != nc {
+            return Err(ObstacleError::InvalidInput(format!(
+                "descriptors {}/{} rows for {np}/{nc} keypoints",
+                previous.descriptors.rows(),
+                current.descriptors.rows()
+            )));
+        }
+        let mut dist = Mat::default();
+        // K = 0: the whole matrix, no index output.
+        opencv::core::batch_distance(
+            &current.descriptors,
+            &previous.descriptors,
+            &mut dist,
+            opencv::core::CV_32F,
+            &mut opencv::core::no_array(),
+            opencv::core::NORM_L2,
+            0,
+            &opencv::core::no_array(),
+            0,
+            false,
+        )?;
+        let d: &[f32] = dist.data_typed()?;
+        if d.len() != nc * np {
+            return Err(ObstacleError::InvalidInput(format!("distance matrix {} for {nc}x{np}", d.len())));
+        }
+        // Reverse nearest (first minimum in index order, as `match` keeps it).
+        let mut reverse_best = vec![usize::MAX; np];
+        if self.params.symmetric {
+            let mut best = vec![f32::MAX; np];
+            for (qi, row) in d.chunks_exact(np).enumerate() {
+                for (ti, &v) in row.iter().enumerate() {
+                    if v < best[ti] {
+                        best[ti] = v;
+                        reverse_best[ti] = qi;
+                    }
                 }
             }
-            Some(best)
-        } else {
-            None
-        };
-        let mut out = Vec::with_capacity(knn.len());
-        for pair in knn.iter() {
-            if pair.len() < 2 {
-                continue;
+        }
+        let mut out = Vec::with_capacity(nc);
+        for (qi, row) in d.chunks_exact(np).enumerate() {
+            // The two nearest, ties to the lower index (`knnMatch`'s insertion).
+            let (mut d1, mut t1, mut d2) = (f32::MAX, usize::MAX, f32::MAX);
+            for (ti, &v) in row.iter().enumerate() {
+                if v < d1 {
+                    (d2, d1, t1) = (d1, v, ti);
+                } else if v < d2 {
+                    d2 = v;
+                }
             }
-            let (a, b) = (pair.get(0)?, pair.get(1)?);
             // Eq. 4.1: the distance ratio of the best to the second-best.
-            if b.distance <= 0.0 || (a.distance / b.distance) as f64 > self.params.ratio {
+            if t1 == usize::MAX || d2 == f32::MAX || d2 <= 0.0 || (d1 / d2) as f64 > self.params.ratio {
                 continue;
             }
-            let (qi, ti) = (a.query_idx as usize, a.train_idx as usize);
-            if let Some(rb) = &reverse_best
-                && rb.get(ti).copied() != Some(a.query_idx)
-            {
+            if self.params.symmetric && reverse_best[t1] != qi {
                 continue;
             }
-            if qi < current.keypoints.len() && ti < previous.keypoints.len() {
-                out.push((ti, qi));
-            }
+            out.push((t1, qi));
         }
         Ok(out)
     }
