@@ -58,6 +58,13 @@
 //!   as old is compared too, with thresholds for its age (the same distance):
 //!   an independent second chance when the first reference was poor.
 //!
+//! Session 5 full run (undistorted, `bench-results/s5-full.*`): 98.4 % of 880
+//! textured approaches first detected in the window (persons, boxes, walls 100 %,
+//! pillars 99.5 %, trees 93.5 %: crowns just above the body band detected at about
+//! 1 s to contact of the crown, 1.2-1.3 s of the trunk), 0 false alarms in 30.7
+//! min. Boxes wearing a night photograph (black sky) are low-texture and now
+//! scored like the textureless walls: they were all 16 box misses of session 4.
+//!
 //! Both rules equalise the ROI with CLAHE (clip limit 2, 4 × 2 tiles) before
 //! SIFT ([`FeatureParams::clahe_clip`], 0 turns it off). SIFT's contrast
 //! threshold is absolute, so an obstacle whose face is in its own shadow
