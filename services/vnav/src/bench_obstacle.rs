@@ -1191,14 +1191,26 @@ mod tests {
         assert!(covered_fraction(model, &pose, &panel, &rect(ul, ul)).is_none());
     }
 
+    /// The measured texture shares (`--nocapture` prints them): only the night
+    /// photograph is low-texture, and the bench's textures know it.
     #[test]
-    #[ignore]
     fn texture_shares() {
         for n in ["astronaut.png", "coffee.png", "rocket.jpg", "chelsea.png", "brick.png", "gravel.png", "grass.png"] {
             let t = Texture::from_path(&asset_dir().join(n)).unwrap();
-            let m = t.gray.iter().map(|&g| g as f64).sum::<f64>() / t.gray.len() as f64;
-            println!("{n}: mean {m:.1} share(std>=2) {:.2} (>=4) {:.2} (>=8) {:.2} (>=16) {:.2}", textured_share(&t, 2.0), textured_share(&t, 4.0), textured_share(&t, 8.0), textured_share(&t, 16.0));
+            let share = textured_share(&t, 2.0);
+            println!("{n}: share(std>=2) {share:.2} (>=4) {:.2} (>=8) {:.2} (>=16) {:.2}", textured_share(&t, 4.0), textured_share(&t, 8.0), textured_share(&t, 16.0));
+            assert_eq!(share < LOW_TEXTURE_SHARE, n == "rocket.jpg", "{n}: {share}");
         }
+        // A flat texture has no textured block, a checkerboard of 16-texel squares none
+        // either (each block is one square), one of 4-texel squares all.
+        let checker = |sq: usize| Texture::from_gray(64, 64, (0..64 * 64).map(|i| if ((i % 64) / sq + (i / 64) / sq) % 2 == 0 { 40 } else { 200 }).collect()).unwrap();
+        assert_eq!(textured_share(&Texture::from_gray(64, 64, vec![90; 64 * 64]).unwrap(), 2.0), 0.0);
+        assert_eq!(textured_share(&checker(16), 2.0), 0.0);
+        assert_eq!(textured_share(&checker(4), 2.0), 1.0);
+        let w = Worker::new(1).unwrap();
+        let boxed = |t: &Arc<MipTexture>| Obstacle::panel(Vector3::new(2.0, 0.0, 0.0), 0.0, 1.0, 1.0, fit(t, [1.0; 3]));
+        assert!(w.tx.low_texture(&boxed(&w.tx.rocket)));
+        assert!(!w.tx.low_texture(&boxed(&w.tx.coffee)) && !w.tx.low_texture(&Obstacle::panel(Vector3::new(2.0, 0.0, 0.0), 0.0, 1.0, 1.0, flat())));
     }
 
     /// Not a test: `VNAV_REPLAY=17,n3 [VNAV_REPLAY_CONFIG=detector.toml]
