@@ -254,7 +254,8 @@ impl NetPair {
     /// latency and `rate_mbit` bandwidth on both ends. With tc netem when
     /// the kernel has it; else packet loss with iptables' statistic match,
     /// the rate with tc tbf, and the latency with a userspace delay proxy on
-    /// the connecting side (`Link::connect_to` says where to connect).
+    /// the connecting side (`Link::connect_to` says where to connect). The tbf queue holds at
+    /// most 50 ms (what a Wi-Fi driver's AQM keeps; `vnav bench link` has the same link).
     /// Returns what was applied, in words.
     pub fn impair(&self, loss_pct: f64, delay_ms: u64, jitter_ms: u64, rate_mbit: u64) -> Result<Impairment, String> {
         let netem = [&self.a, &self.b].iter().try_for_each(|ns| {
@@ -269,7 +270,7 @@ impl NetPair {
         }
         for ns in [&self.a, &self.b] {
             let dev = self.veth(ns)?;
-            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev, "root", "tbf", "rate", &format!("{rate_mbit}mbit"), "burst", "32kbit", "latency", "400ms"])?;
+            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev, "root", "tbf", "rate", &format!("{rate_mbit}mbit"), "burst", "32kbit", "latency", "50ms"])?;
             sh(&["ip", "netns", "exec", ns, "iptables", "-A", "INPUT", "-i", &dev, "-m", "statistic", "--mode", "random", "--probability", &format!("{}", loss_pct / 100.0), "-j", "DROP"])?;
         }
         Ok(Impairment {

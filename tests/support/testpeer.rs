@@ -117,6 +117,11 @@ fn main() -> Result<()> {
                 let down = down?;
                 // Upstream not there yet: refuse this one; the client retries.
                 let Ok(up) = std::net::TcpStream::connect(&upstream) else { continue };
+                // No Nagle: the endpoints (zenoh) run with TCP_NODELAY, and a radio adds
+                // latency, not Nagle's wait for the ACK of every small write (with it, one
+                // lost segment holds every later command until the retransmission timeout).
+                up.set_nodelay(true)?;
+                down.set_nodelay(true)?;
                 for (from, to) in [(down.try_clone()?, up.try_clone()?), (up, down)] {
                     std::thread::spawn(move || vnav_tests::delay_pump(from, to, delay, jitter));
                 }

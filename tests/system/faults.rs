@@ -5,9 +5,9 @@
 //!   the target is 1 s, printed, asserted with room for a loaded machine), the mission completes, and the vehicle never gets a stale or jumping setpoint.
 //!   "Stale": the autopilot's own offboard-loss failsafe (the simulated PX4 drops to HOLD when
 //!   no setpoint came for 0.5 s of simulated time) never triggers between the switch to
-//!   OFFBOARD and the landing. "Jump": as in the controller kill test of `fly.rs`, two
-//!   consecutive commands of one controller differ by ≥ 0.08 rad of roll or pitch, or a
-//!   restarted controller starts anywhere but level.
+//!   OFFBOARD and the landing. "Jump": two consecutive commands of one controller differ in
+//!   roll or pitch by more than its slew limit allows over one frame (+25 %: 0.10 rad with
+//!   the flown config), or a restarted controller starts anywhere but level.
 //! * A corrupt map, a mission outside the map or in an obstacle, a missing calibration file:
 //!   `vnav fly` fails with one clear error line and the vehicle never arms.
 
@@ -102,6 +102,17 @@ impl Watch {
     }
 }
 
+/// The largest roll or pitch step between two commands that is still a ramp: the flown
+/// controller config's attitude slew (rad/s) over one downward camera frame of the hop
+/// scenario, plus 25 %.
+fn max_attitude_step() -> f64 {
+    let load = |p: &str| vnav_bus::config::load_toml::<serde_json::Value>(&repo().join(p)).unwrap_or_else(|e| panic!("{p}: {e:#}"));
+    let slew = load("deploy/config/controller.toml")["controller"]["slew"]["attitude_rad_s"].as_f64().expect("controller.slew.attitude_rad_s");
+    let scenario = load("deploy/scenarios/hop.toml");
+    let hz = scenario["cameras"]["down"]["frame_rate_hz"].as_f64().expect("the downward camera's frame_rate_hz");
+    1.25 * slew / hz
+}
+
 /// The pid of `service`'s current process from the launcher's lines.
 fn current_pid(p: &mut Proc, service: &str) -> Option<i32> {
     let started = format!("launch: started {service} (pid");
@@ -114,7 +125,6 @@ fn tail(p: &mut Proc) -> Vec<String> {
 }
 
 #[test]
-#[ignore = "open (issue 5): after the controller and gateway restarts the hop oscillates round its goal and does not land; run with --ignored"]
 fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     let (v, out) = (unique_vehicle("flt"), out_dir());
     let mut p = fly_hop(&v, &out, true);
@@ -127,12 +137,14 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     assert!(w.until(&mut p, Duration::from_secs(300), |w, _| tracking(w, 0, 20) && along(w)), "never tracking: {:#?}", tail(&mut p));
 
     let mut back = Vec::new();
+    let mut kills: Vec<(&str, Instant)> = Vec::new();
     for service in KILLED {
         let pid = current_pid(&mut p, service).unwrap_or_else(|| panic!("no pid of {service}"));
         let (commands_before, poses_before) = (w.log.len(), w.vo.len());
         // SAFETY: kill(2) on a process of this test's launcher.
         unsafe { libc::kill(pid, libc::SIGKILL) };
         let killed = Instant::now();
+        kills.push((service, killed));
         let restarted = w.until(&mut p, Duration::from_secs(10), |_, p| current_pid(p, service).is_some_and(|n| n != pid));
         assert!(restarted, "the launcher did not restart {service}: {:#?}", tail(&mut p));
         let new_pid = current_pid(&mut p, service).unwrap() as u32;
@@ -175,14 +187,31 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     assert!(w.offboard_seen, "never in OFFBOARD");
     assert!(w.failsafe.is_empty(), "the autopilot left OFFBOARD mid-flight (setpoints stale): {:?}", w.failsafe);
     // No jump: consecutive commands of one controller process (seq rises within one) ramp;
-    // a restarted one (seq starts again) starts level.
+    // a restarted one (seq starts again) starts level. "Ramp" is the controller's own slew
+    // limit over one camera frame (its step in lock-step), with 25 % for the frame-to-frame
+    // dt: 2.5 rad/s / 30 Hz = 0.083 rad allowed, 0.10 rad flagged (a restarted controller
+    // starting from a non-hover output, a limiter bypassed, a stale pose: ≥ 0.1-0.35 rad).
+    let jump = max_attitude_step();
+    // Where a jump came: after which kill, how long after it.
+    let when = |t: Instant| match kills.iter().rev().find(|k| k.1 <= t) {
+        Some((s, k)) => format!("{} ms after the {s} kill", (t - *k).as_millis()),
+        None => format!("{} ms before the first kill", kills.first().map(|k| (k.1 - t).as_millis()).unwrap_or(0)),
+    };
     for pair in w.log.windows(2) {
-        let (a, b) = (&pair[0].1, &pair[1].1);
+        let (a, (t, b)) = (&pair[0].1, &pair[1]);
         if b.stamp.seq < a.stamp.seq {
-            assert!(b.nav.roll.abs() < 0.05 && b.nav.pitch.abs() < 0.05, "restarted controller's first command {b:?}");
+            assert!(b.nav.roll.abs() < 0.05 && b.nav.pitch.abs() < 0.05, "restarted controller's first command {b:?}, {}", when(*t));
         } else {
             let (x, y) = (&a.nav, &b.nav);
-            assert!((x.roll - y.roll).abs() < 0.08 && (x.pitch - y.pitch).abs() < 0.08, "setpoint jump {x:?} -> {y:?}");
+            assert!(
+                (x.roll - y.roll).abs() < jump && (x.pitch - y.pitch).abs() < jump,
+                "setpoint jump (≥ {jump:.3} rad) {x:?} -> {y:?} ({:?} → {:?}, seq {} → {}), {}",
+                a.mode,
+                b.mode,
+                a.stamp.seq,
+                b.stamp.seq,
+                when(*t)
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&out);

@@ -18,10 +18,10 @@ use vnav_bus::{Bus, Event, Flow, Node, RawPublisher};
 use vnav_schemas::frame::{decode_frame, encode_frame};
 use vnav_schemas::{Envelope, PixelFormat, TopicClass, TopicSpec, topics};
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 
 use crate::compress;
 use crate::config::{Export, LinkConfig, matches};
+use crate::qos::Qos;
 
 /// Runs the bridge of `node` until SIGINT/SIGTERM.
 pub fn run(node: &mut Node, vehicle: &str, cfg: &LinkConfig) -> Result<()> {
@@ -94,7 +94,7 @@ fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports
         let mut outlets = Vec::new();
         for (export, spec) in resolved {
             subs.push(node.bus().raw_subscriber(&spec)?);
-            let publisher = declare_publisher(session, vehicle, &spec)?;
+            let publisher = declare_publisher(session, vehicle, &spec, export.qos(spec.class))?;
             outlets.push(Outlet { export, spec, publisher, last_sent: None });
         }
         let inputs: Vec<&dyn Input> = subs.iter().map(|s| s as &dyn Input).collect();
@@ -129,20 +129,14 @@ fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports
     }
 }
 
-/// The zenoh publisher of `spec` for `vehicle`, with its class's QoS (what every sender on the
-/// link uses: the bridge, and `vnav bench link`'s ground probe).
-pub fn declare_publisher(session: &zenoh::Session, vehicle: &str, spec: &TopicSpec) -> Result<zenoh::pubsub::Publisher<'static>> {
-    let (cc, prio) = match spec.class {
-        // Frames: drop under congestion so a slow link never stalls the pipeline.
-        TopicClass::Frame => (CongestionControl::Drop, Priority::DataLow),
-        TopicClass::State => (CongestionControl::Block, Priority::Data),
-        TopicClass::Command => (CongestionControl::Block, Priority::InteractiveHigh),
-    };
+/// The zenoh publisher of `spec` for `vehicle` with `qos` (what every sender on the link
+/// uses: the bridge, and `vnav bench link`'s ground probe).
+pub fn declare_publisher(session: &zenoh::Session, vehicle: &str, spec: &TopicSpec, qos: Qos) -> Result<zenoh::pubsub::Publisher<'static>> {
     session
         .declare_publisher(crate::key(vehicle, &spec.name))
-        .congestion_control(cc)
-        .priority(prio)
-        .express(spec.class == TopicClass::Command)
+        .congestion_control(qos.congestion_control)
+        .priority(qos.priority)
+        .express(qos.express)
         .wait()
         .map_err(|e| anyhow::anyhow!("declaring zenoh publisher for {}: {e}", spec.name))
 }

@@ -14,6 +14,7 @@ use anyhow::{Result, bail};
 use serde::Deserialize;
 
 use crate::access::{self, Access};
+use crate::qos::{Congestion, PriorityName, Qos, QosOverride};
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -62,6 +63,14 @@ pub struct Export {
     /// this, so one link config serves a 640 px and a 320 px camera alike.
     #[serde(default)]
     pub max_width: Option<u32>,
+    /// The topic's zenoh QoS on the link, when not its class's default ([`crate::qos`]):
+    /// `priority = "real-time"`, `congestion_control = "drop" | "block"`, `express = true`.
+    #[serde(default)]
+    pub priority: Option<PriorityName>,
+    #[serde(default)]
+    pub congestion_control: Option<Congestion>,
+    #[serde(default)]
+    pub express: Option<bool>,
 }
 
 impl Export {
@@ -69,6 +78,25 @@ impl Export {
     pub fn factor_for(&self, width: u32) -> u32 {
         let fit = self.max_width.map(|m| width.div_ceil(m.max(1))).unwrap_or(1);
         self.downscale.max(fit).max(1)
+    }
+
+    /// The QoS this export is sent with: its class's default and this export's overrides.
+    pub fn qos(&self, class: vnav_schemas::TopicClass) -> Qos {
+        Qos::of(class, &QosOverride { priority: self.priority, congestion_control: self.congestion_control, express: self.express })
+    }
+
+    /// An export of `topic` with every option at its default.
+    pub fn of(topic: &str) -> Export {
+        Export {
+            topic: topic.into(),
+            downscale: 1,
+            jpeg_quality: None,
+            max_rate_hz: 0.0,
+            max_width: None,
+            priority: None,
+            congestion_control: None,
+            express: None,
+        }
     }
 }
 
@@ -114,7 +142,16 @@ fn yes() -> bool {
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None, ground_link: None, access: None }
+        LinkConfig {
+            mode: default_mode(),
+            listen: vec![],
+            connect: vec![],
+            export: vec![],
+            import: vec![],
+            tls: None,
+            ground_link: None,
+            access: None,
+        }
     }
 }
 
@@ -251,7 +288,7 @@ mod tests {
     #[test]
     fn refuses_echo_and_bad_values() {
         let mut c = LinkConfig { import: vec!["health/*".into()], ..Default::default() };
-        c.export.push(Export { topic: "health/vo".into(), downscale: 1, jpeg_quality: None, max_rate_hz: 0.0, max_width: None });
+        c.export.push(Export::of("health/vo"));
         assert!(c.validate().is_err());
         c.import.clear();
         c.export[0].jpeg_quality = Some(0);
@@ -369,7 +406,7 @@ mod tests {
 
     #[test]
     fn max_width_picks_the_factor_per_frame() {
-        let e = Export { topic: "camera/down/frame".into(), downscale: 1, jpeg_quality: Some(80), max_rate_hz: 0.0, max_width: Some(320) };
+        let e = Export { jpeg_quality: Some(80), max_width: Some(320), ..Export::of("camera/down/frame") };
         assert_eq!((e.factor_for(640), e.factor_for(320), e.factor_for(1280), e.factor_for(700)), (2, 1, 4, 3));
         assert_eq!(Export { downscale: 2, ..e.clone() }.factor_for(320), 2, "downscale is a minimum");
         assert_eq!(Export { max_width: None, ..e }.factor_for(640), 1);

@@ -5,7 +5,10 @@
 //! drone, taking every topic and turning the JPEG frames back into pixels; it sends
 //! `controller/command` at 30 Hz with the QoS the bridge gives commands). Once over a clean
 //! veth, once as Wi-Fi: 5 % loss, 30 ± 10 ms, 10 Mbit/s on both ends (`tc netem`; where the
-//! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do).
+//! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do). That
+//! emulation is kinder than a radio in one way: the proxy holds the bytes between two TCP
+//! connections, so the TCP that crosses the lossy hop measures a round trip without the
+//! proxy's delay and recovers a lost segment sooner than it would over 30 ms each way.
 //!
 //! The link is the shipped one: with `[link.tls]` in the drone's link config (as shipped) the
 //! bench makes its own CA and identities (deploy/certs/make-certs.sh into a temp dir), the
@@ -57,6 +60,16 @@ struct Impair {
     delay_ms: u64,
     jitter_ms: u64,
     rate_mbit: u64,
+}
+
+/// The emulated link's queue (tc tbf `latency`), see [`Hosts::impair`].
+const QUEUE_MS: u64 = 50;
+
+/// `VNAV_BENCH_LINK_RTO_MIN_MS`: a TCP `rto_min` on both hosts' route of the link (an OS
+/// setting a deployment may make; Linux's default floor is 200 ms), said in the figures'
+/// `impairment` when set.
+fn rto_min_ms() -> Option<u64> {
+    std::env::var("VNAV_BENCH_LINK_RTO_MIN_MS").ok().and_then(|v| v.parse().ok())
 }
 
 fn sh(args: &[&str]) -> Result<()> {
@@ -113,7 +126,14 @@ impl Hosts {
             return Ok((None, format!("tc netem on both ends: {what}")));
         }
         for (ns, dev) in [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])] {
-            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", "400ms"])?;
+            // At most 50 ms of queue at the rate: a Wi-Fi driver's AQM (mac80211's fq_codel
+            // aims at 20 ms) keeps about this much; a longer tail-drop queue is bufferbloat
+            // that holds the drone's ACKs of the commands behind seconds of frames.
+            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", &format!("{QUEUE_MS}ms")])?;
+            if let Some(rto) = rto_min_ms() {
+                let net = format!("{}/24", self.drone_addr);
+                sh(&["ip", "-n", ns, "route", "replace", &net, "dev", dev, "rto_min", &format!("{rto}ms")])?;
+            }
             sh(&[
                 "ip", "netns", "exec", ns, "iptables", "-A", "INPUT", "-i", dev, "-m", "statistic", "--mode", "random", "--probability",
                 &format!("{}", i.loss_pct / 100.0), "-j", "DROP",
@@ -121,8 +141,12 @@ impl Hosts {
         }
         let why = netem.unwrap_err().to_string();
         let how = format!(
-            "NOT tc netem (this kernel has none: {why}); emulated: {}% loss per direction by iptables statistic, {} Mbit/s by tc tbf, {}±{} ms by a userspace delay proxy on the ground (vnav-testpeer delay-proxy)",
-            i.loss_pct, i.rate_mbit, i.delay_ms, i.jitter_ms
+            "NOT tc netem (this kernel has none: {why}); emulated: {}% loss per direction by iptables statistic, {} Mbit/s by tc tbf ({QUEUE_MS} ms queue), {}±{} ms by a userspace delay proxy on the ground (vnav-testpeer delay-proxy){}",
+            i.loss_pct,
+            i.rate_mbit,
+            i.delay_ms,
+            i.jitter_ms,
+            rto_min_ms().map(|r| format!("; TCP rto_min {r} ms on the link's route")).unwrap_or_default()
         );
         eprintln!("bench link: {how}");
         Ok((Some((i.delay_ms, i.jitter_ms)), how))
@@ -343,6 +367,11 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     let obj = r.as_object_mut().context("probe figures")?;
     obj.insert("command_latency_ms_p50".into(), json!(quantile(&latencies, 0.5)));
     obj.insert("command_latency_ms_p99".into(), json!(quantile(&latencies, 0.99)));
+    obj.insert("command_latency_ms_p90".into(), json!(quantile(&latencies, 0.9)));
+    obj.insert("command_latency_ms_p95".into(), json!(quantile(&latencies, 0.95)));
+    if let Ok(dump) = std::env::var("VNAV_BENCH_LINK_DUMP") {
+        let _ = std::fs::write(format!("{dump}.{}", impair.is_some()), latencies.iter().map(|l| format!("{l:.2}\n")).collect::<String>());
+    }
     obj.insert("commands_received".into(), json!(latencies.len()));
     obj.insert("camera_down_source_fps".into(), json!(source_fps));
     obj.insert("impairment".into(), json!(impairment));
@@ -433,7 +462,10 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
         subs.push(sub);
     }
     drop(tx);
-    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, &topics::CONTROLLER_COMMAND.spec)?;
+    // With the QoS the ground's bridge gives its commands (its export's, else the class's).
+    let spec = &topics::CONTROLLER_COMMAND.spec;
+    let export = file.link.export.iter().find(|e| e.topic == spec.name).cloned().unwrap_or_else(|| vnav_link::config::Export::of(&spec.name));
+    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, spec, export.qos(spec.class))?;
     // Up: the first frame from the drone; then 2 s of warm-up; then the measurement.
     let up_deadline = Instant::now() + Duration::from_secs(60);
     let mut up = None;
