@@ -147,6 +147,7 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
         kills.push((service, killed));
         let restarted = w.until(&mut p, Duration::from_secs(10), |_, p| current_pid(p, service).is_some_and(|n| n != pid));
         assert!(restarted, "the launcher did not restart {service}: {:#?}", tail(&mut p));
+        let respawned = killed.elapsed();
         let new_pid = current_pid(&mut p, service).unwrap() as u32;
         assert!(
             w.until(&mut p, Duration::from_secs(20), |w, _| w.first_beat(service, new_pid).is_some()),
@@ -154,8 +155,8 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
             tail(&mut p)
         );
         let after = w.first_beat(service, new_pid).unwrap() - killed;
-        eprintln!("faults: {service} killed (pid {pid}), back as pid {new_pid} after {} ms", after.as_millis());
-        back.push((service, after));
+        eprintln!("faults: {service} killed (pid {pid}), back as pid {new_pid} after {} ms (started again after {} ms)", after.as_millis(), respawned.as_millis());
+        back.push((service, after, respawned));
         // The loop runs again: the controller commands a fresh pose after the restart.
         let flowing = w.until(&mut p, Duration::from_secs(60), |w, _| w.log.len() >= commands_before + 30 && w.vo.len() >= poses_before + 30);
         assert!(flowing || w.landing, "the loop did not resume after {service}'s restart: {:#?}", tail(&mut p));
@@ -171,9 +172,11 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     let status = p.wait_exit(Duration::from_secs(600)).expect("vnav fly did not finish");
     w.pump();
 
-    eprintln!("| service | back after kill -9 (ms) |\n|---|---|");
-    for (s, d) in &back {
-        eprintln!("| {s} | {} |", d.as_millis());
+    // Back = the new process's first heartbeat; started = the launcher's line naming it (its
+    // restart delay and the process's start), the rest is the service's own start-up.
+    eprintln!("| service | back after kill -9 (ms) | of which: the launcher started it again (ms) |\n|---|---|---|");
+    for (s, d, r) in &back {
+        eprintln!("| {s} | {} | {} |", d.as_millis(), r.as_millis());
     }
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(summary["success"].as_bool().unwrap() && status.success(), "{summary}");
@@ -181,7 +184,7 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     // slower: what must hold is that each is back before the lock-step simulation stops
     // waiting for it (the hop scenario's clock timeout, 5 s), so the vehicle's world never
     // moves on without it.
-    for (s, d) in &back {
+    for (s, d, _) in &back {
         assert!(*d <= Duration::from_secs(4), "{s} back after {d:?}");
     }
     assert!(w.offboard_seen, "never in OFFBOARD");
