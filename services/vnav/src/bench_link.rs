@@ -165,6 +165,9 @@ struct Proc(Child);
 
 impl Drop for Proc {
     fn drop(&mut self) {
+        if let Ok(Some(_)) = self.0.try_wait() {
+            return; // already reaped: its pid may be another process's now
+        }
         // SAFETY: kill(2) on our own child.
         unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -202,19 +205,33 @@ pub fn run(o: &Options) -> Result<Value> {
     let mut out = serde_json::Map::new();
     for (name, impair) in CONDITIONS {
         let mut runs = Vec::new();
-        for k in 1..=o.repeats {
+        // A run that fails (a process of the link died: zenoh 1.10's TLS link has a known data
+        // race, eclipse-zenoh/zenoh#2557) is said and counted, and run again, up to `repeats`
+        // failures per condition.
+        let mut failures: Vec<String> = Vec::new();
+        while runs.len() < o.repeats {
+            let k = runs.len() + 1;
             eprintln!(
                 "bench link: {name} link{}, run {k}/{}",
                 impair.map(|i| format!(" ({}% loss, {}±{} ms, {} Mbit/s)", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit)).unwrap_or_default(),
                 o.repeats
             );
-            let r = one_condition(o, &root, &scenario, impair)?;
-            eprintln!("bench link: {name} run {k}: {r}");
-            runs.push(r);
+            match one_condition(o, &root, &scenario, impair) {
+                Ok(r) => {
+                    eprintln!("bench link: {name} run {k}: {r}");
+                    runs.push(r);
+                }
+                Err(e) if failures.len() < o.repeats => {
+                    eprintln!("bench link: {name} run {k} FAILED, run again: {e:#}");
+                    failures.push(format!("{e:#}"));
+                }
+                Err(e) => return Err(e.context(format!("{name}: {} runs failed", failures.len() + 1))),
+            }
         }
         let mut m = median_of(&runs);
         if let Some(obj) = m.as_object_mut() {
             obj.insert("runs".into(), json!(runs.len()));
+            obj.insert("failed_runs".into(), json!(failures));
         }
         out.insert(name.to_string(), m);
     }
@@ -334,7 +351,7 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
             let _ = tx.send(l);
         }
     });
-    let probe = Proc(probe);
+    let mut probe = Proc(probe);
     let mut latencies = Vec::new();
     let mut source_frames = 0u64;
     let (mut measuring_since, mut result) = (None::<Instant>, None);
@@ -354,7 +371,10 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         match rx.try_recv() {
             Ok(line) if line.starts_with('{') => result = Some(serde_json::from_str::<Value>(&line)?),
             Ok(_) | Err(mpsc::TryRecvError::Empty) => std::thread::sleep(Duration::from_millis(2)),
-            Err(mpsc::TryRecvError::Disconnected) => bail!("the ground probe ended without figures"),
+            Err(mpsc::TryRecvError::Disconnected) => {
+                let status = probe.0.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
+                bail!("the ground probe ended without figures ({status}; its stderr above says why)")
+            }
         }
     }
     drop(probe);
@@ -402,6 +422,9 @@ pub fn print_table(r: &Value) {
     let f = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
     for c in ["clean", "netem"] {
         println!("{c}: link {}, impairment {}, medians of {} runs", r[c]["secured"].as_str().unwrap_or("?"), r[c]["impairment"].as_str().unwrap_or("?"), r[c]["runs"]);
+        for f in r[c]["failed_runs"].as_array().into_iter().flatten() {
+            println!("{c}: a failed run (run again): {}", f.as_str().unwrap_or("?"));
+        }
     }
     println!();
     println!("| figure | clean | netem (5 % loss, 30±10 ms, 10 Mbit/s) | target (netem) |");
