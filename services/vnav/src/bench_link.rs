@@ -20,6 +20,11 @@
 //! command latency ground → the drone's bus (where the gateway takes it), bandwidth per topic
 //! on the link (bytes as they travel, JPEG for frames). CLOCK_MONOTONIC is one clock for both
 //! namespaces, so the latencies are differences of stamps. Run as root (namespaces, tc).
+//! Commands that never arrive are counted (`commands_lost`), not hidden in the quantiles.
+//!
+//! Diagnostics (environment): `VNAV_BENCH_LINK_RTO_MIN_MS` sets a TCP `rto_min` on the link's
+//! route on both hosts (said in `impairment`); `VNAV_BENCH_LINK_DUMP=PATH` writes each
+//! received command's sequence number and latency to `PATH.false` (clean) / `PATH.true`.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -353,6 +358,7 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     });
     let mut probe = Proc(probe);
     let mut latencies = Vec::new();
+    let mut seqs = Vec::new();
     let mut source_frames = 0u64;
     let (mut measuring_since, mut result) = (None::<Instant>, None);
     let deadline = Instant::now() + Duration::from_secs_f64(o.seconds + 90.0);
@@ -360,6 +366,7 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         while let Some(cmd) = commands.recv()? {
             let now = monotonic_ns();
             latencies.push(now.saturating_sub(cmd.stamp.stamp_ns) as f64 * 1e-6);
+            seqs.push(cmd.stamp.seq);
             measuring_since.get_or_insert_with(Instant::now);
         }
         while let Some(f) = down.recv()? {
@@ -370,6 +377,7 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         }
         match rx.try_recv() {
             Ok(line) if line.starts_with('{') => result = Some(serde_json::from_str::<Value>(&line)?),
+            // Polled every 2 ms: at most 2 ms (1 ms on average) of each command's latency.
             Ok(_) | Err(mpsc::TryRecvError::Empty) => std::thread::sleep(Duration::from_millis(2)),
             Err(mpsc::TryRecvError::Disconnected) => {
                 let status = probe.0.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
@@ -390,13 +398,25 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     obj.insert("command_latency_ms_p90".into(), json!(quantile(&latencies, 0.9)));
     obj.insert("command_latency_ms_p95".into(), json!(quantile(&latencies, 0.95)));
     if let Ok(dump) = std::env::var("VNAV_BENCH_LINK_DUMP") {
-        let _ = std::fs::write(format!("{dump}.{}", impair.is_some()), latencies.iter().map(|l| format!("{l:.2}\n")).collect::<String>());
+        let _ = std::fs::write(format!("{dump}.{}", impair.is_some()), seqs.iter().zip(&latencies).map(|(s, l)| format!("{s} {l:.2}\n")).collect::<String>());
     }
     obj.insert("commands_received".into(), json!(latencies.len()));
+    // Sent and never received (gaps in the sequence; not the few still on the way at the end):
+    // they have no latency, so the quantiles above do not see them.
+    obj.insert("commands_lost".into(), json!(gaps(&seqs)));
     obj.insert("camera_down_source_fps".into(), json!(source_fps));
     obj.insert("impairment".into(), json!(impairment));
     obj.insert("secured".into(), json!(if tls.is_some() { "mutual TLS + access control" } else { "plain tcp" }));
     Ok(r)
+}
+
+/// How many sequence numbers between the first and the last of `seqs` never came.
+fn gaps(seqs: &[u64]) -> u64 {
+    let (Some(lo), Some(hi)) = (seqs.iter().min(), seqs.iter().max()) else { return 0 };
+    let mut seen: Vec<u64> = seqs.to_vec();
+    seen.sort_unstable();
+    seen.dedup();
+    (hi - lo + 1).saturating_sub(seen.len() as u64)
 }
 
 /// The layout: per condition the five figures, nothing else.
@@ -438,6 +458,7 @@ pub fn print_table(r: &Value) {
     row("frontal frame latency p50 (ms)", "camera_front_latency_ms_p50", "");
     row("command latency ground → drone bus p50 (ms)", "command_latency_ms_p50", "");
     row("command latency ground → drone bus p99 (ms)", "command_latency_ms_p99", "≤ 100");
+    row("commands lost on the link (of ~30/s)", "commands_lost", "");
     let mut topics: Vec<String> = Vec::new();
     for c in ["clean", "netem"] {
         if let Some(m) = r[c]["bandwidth_kbit"].as_object() {
@@ -583,6 +604,14 @@ mod tests {
         assert_eq!(m["bandwidth_kbit"]["b"], 5.0, "over the runs that have it (the lower middle of two)");
         assert_eq!(m["x"], "text", "text the runs agree on is kept");
         assert!(median_of(&[json!({"x": "a"}), json!({"x": "b"})])["x"].is_null());
+    }
+
+    #[test]
+    fn lost_commands_are_the_gaps_in_the_sequence() {
+        assert_eq!(gaps(&[1, 2, 3, 4]), 0);
+        assert_eq!(gaps(&[3, 1, 7, 2]), 3, "4, 5 and 6 never came");
+        assert_eq!(gaps(&[5, 5, 6]), 0);
+        assert_eq!(gaps(&[]), 0);
     }
 
     #[test]
