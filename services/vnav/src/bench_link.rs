@@ -136,7 +136,7 @@ impl Hosts {
             // that holds the drone's ACKs of the commands behind seconds of frames.
             sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", &format!("{QUEUE_MS}ms")])?;
             if let Some(rto) = rto_min_ms() {
-                let net = format!("{}/24", self.drone_addr);
+                let net = format!("{}.0/24", self.drone_addr.rsplit_once('.').map(|(n, _)| n).unwrap_or(&self.drone_addr));
                 sh(&["ip", "-n", ns, "route", "replace", &net, "dev", dev, "rto_min", &format!("{rto}ms")])?;
             }
             sh(&[
