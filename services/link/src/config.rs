@@ -142,16 +142,7 @@ fn yes() -> bool {
 
 impl Default for LinkConfig {
     fn default() -> Self {
-        LinkConfig {
-            mode: default_mode(),
-            listen: vec![],
-            connect: vec![],
-            export: vec![],
-            import: vec![],
-            tls: None,
-            ground_link: None,
-            access: None,
-        }
+        LinkConfig { mode: default_mode(), listen: vec![], connect: vec![], export: vec![], import: vec![], tls: None, ground_link: None, access: None }
     }
 }
 
@@ -410,6 +401,24 @@ mod tests {
         assert_eq!((e.factor_for(640), e.factor_for(320), e.factor_for(1280), e.factor_for(700)), (2, 1, 4, 3));
         assert_eq!(Export { downscale: 2, ..e.clone() }.factor_for(320), 2, "downscale is a minimum");
         assert_eq!(Export { max_width: None, ..e }.factor_for(640), 1);
+    }
+
+    #[test]
+    fn an_export_may_set_its_topics_qos() {
+        use zenoh::qos::{CongestionControl, Priority};
+        let f: BridgeFile = toml::from_str(
+            "[link]\n[[link.export]]\ntopic = \"vehicle/state\"\npriority = \"data-high\"\ncongestion_control = \"drop\"\n[[link.export]]\ntopic = \"vo/pose\"\n",
+        )
+        .unwrap();
+        let q = f.link.export[0].qos(vnav_schemas::TopicClass::State);
+        assert_eq!((q.priority, q.congestion_control, q.express), (Priority::DataHigh, CongestionControl::Drop, false));
+        assert_eq!(f.link.export[1].qos(vnav_schemas::TopicClass::State).priority, Priority::Data, "the class default");
+        assert!(toml::from_str::<BridgeFile>("[link]\n[[link.export]]\ntopic = \"vo/pose\"\ncongestion_control = \"sometimes\"\n").is_err());
+        // The shipped seed's split: the ground sends the controller's setpoints at real-time priority.
+        let ground: BridgeFile = toml::from_str(include_str!("../../../deploy/link/ground-seed.toml")).unwrap();
+        let cmd = ground.link.export.iter().find(|e| e.topic == "controller/command").unwrap();
+        let q = cmd.qos(vnav_schemas::TopicClass::Command);
+        assert_eq!((q.priority, q.congestion_control, q.express), (Priority::RealTime, CongestionControl::Block, true));
     }
 
     #[test]
