@@ -6,8 +6,9 @@
 //!   "Stale": the autopilot's own offboard-loss failsafe (the simulated PX4 drops to HOLD when
 //!   no setpoint came for 0.5 s of simulated time) never triggers between the switch to
 //!   OFFBOARD and the landing. "Jump": two consecutive commands of one controller differ in
-//!   roll or pitch by more than its slew limit allows over one frame (+25 %: 0.10 rad with
-//!   the flown config), or a restarted controller starts anywhere but level.
+//!   roll or pitch by more than its slew limit allows between their poses (+25 %: 0.10 rad
+//!   over one 30 Hz frame with the flown config), or a restarted controller starts anywhere
+//!   but level.
 //! * A corrupt map, a mission outside the map or in an obstacle, a missing calibration file:
 //!   `vnav fly` fails with one clear error line and the vehicle never arms.
 
@@ -102,15 +103,14 @@ impl Watch {
     }
 }
 
-/// The largest roll or pitch step between two commands that is still a ramp: the flown
-/// controller config's attitude slew (rad/s) over one downward camera frame of the hop
-/// scenario, plus 25 %.
-fn max_attitude_step() -> f64 {
+/// The flown controller config's attitude slew limit (rad/s) and the hop scenario's downward
+/// camera frame period (s): what bounds the step between two commands.
+fn slew_and_frame() -> (f64, f64) {
     let load = |p: &str| vnav_bus::config::load_toml::<serde_json::Value>(&repo().join(p)).unwrap_or_else(|e| panic!("{p}: {e:#}"));
     let slew = load("deploy/config/controller.toml")["controller"]["slew"]["attitude_rad_s"].as_f64().expect("controller.slew.attitude_rad_s");
     let scenario = load("deploy/scenarios/hop.toml");
     let hz = scenario["cameras"]["down"]["frame_rate_hz"].as_f64().expect("the downward camera's frame_rate_hz");
-    1.25 * slew / hz
+    (slew, 1.0 / hz)
 }
 
 /// The pid of `service`'s current process from the launcher's lines.
@@ -191,10 +191,12 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     assert!(w.failsafe.is_empty(), "the autopilot left OFFBOARD mid-flight (setpoints stale): {:?}", w.failsafe);
     // No jump: consecutive commands of one controller process (seq rises within one) ramp;
     // a restarted one (seq starts again) starts level. "Ramp" is the controller's own slew
-    // limit over one camera frame (its step in lock-step), with 25 % for the frame-to-frame
-    // dt: 2.5 rad/s / 30 Hz = 0.083 rad allowed, 0.10 rad flagged (a restarted controller
-    // starting from a non-hover output, a limiter bypassed, a stale pose: ≥ 0.1-0.35 rad).
-    let jump = max_attitude_step();
+    // limit over the time between the two commands' poses (their stamps; the controller's dt,
+    // which it clamps to 0.2 s), at least one camera frame, plus 25 %: 2.5 rad/s over a 30 Hz
+    // frame allows 0.083 rad and flags 0.104 (a restarted controller starting from a non-hover
+    // output, a limiter bypassed: 0.1-0.35 rad in one step).
+    let (slew, frame_s) = slew_and_frame();
+    let mut closest = 0.0f64; // the largest step as a share of its bound
     // Where a jump came: after which kill, how long after it.
     let when = |t: Instant| match kills.iter().rev().find(|k| k.1 <= t) {
         Some((s, k)) => format!("{} ms after the {s} kill", (t - *k).as_millis()),
@@ -206,6 +208,9 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
             assert!(b.nav.roll.abs() < 0.05 && b.nav.pitch.abs() < 0.05, "restarted controller's first command {b:?}, {}", when(*t));
         } else {
             let (x, y) = (&a.nav, &b.nav);
+            let dt = (b.stamp.stamp_ns.saturating_sub(a.stamp.stamp_ns) as f64 * 1e-9).clamp(frame_s, 0.2);
+            let jump = 1.25 * slew * dt;
+            closest = closest.max((x.roll - y.roll).abs().max((x.pitch - y.pitch).abs()) / jump);
             assert!(
                 (x.roll - y.roll).abs() < jump && (x.pitch - y.pitch).abs() < jump,
                 "setpoint jump (≥ {jump:.3} rad) {x:?} -> {y:?} ({:?} → {:?}, seq {} → {}), {}",
@@ -217,6 +222,7 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
             );
         }
     }
+    eprintln!("faults: the largest roll/pitch step was {:.0} % of its bound ({} commands)", 100.0 * closest, w.log.len());
     let _ = std::fs::remove_dir_all(&out);
 }
 
