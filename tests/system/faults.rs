@@ -5,9 +5,10 @@
 //!   the target is 1 s, printed, asserted with room for a loaded machine), the mission completes, and the vehicle never gets a stale or jumping setpoint.
 //!   "Stale": the autopilot's own offboard-loss failsafe (the simulated PX4 drops to HOLD when
 //!   no setpoint came for 0.5 s of simulated time) never triggers between the switch to
-//!   OFFBOARD and the landing. "Jump": as in the controller kill test of `fly.rs`, two
-//!   consecutive commands of one controller differ by ≥ 0.08 rad of roll or pitch, or a
-//!   restarted controller starts anywhere but level.
+//!   OFFBOARD and the landing. "Jump": two consecutive commands of one controller differ in
+//!   roll or pitch by more than its slew limit allows between their poses (+25 %: 0.10 rad
+//!   over one 30 Hz frame with the flown config), or a restarted controller starts anywhere
+//!   but level.
 //! * A corrupt map, a mission outside the map or in an obstacle, a missing calibration file:
 //!   `vnav fly` fails with one clear error line and the vehicle never arms.
 
@@ -102,6 +103,16 @@ impl Watch {
     }
 }
 
+/// The flown controller config's attitude slew limit (rad/s) and the hop scenario's downward
+/// camera frame period (s): what bounds the step between two commands.
+fn slew_and_frame() -> (f64, f64) {
+    let load = |p: &str| vnav_bus::config::load_toml::<serde_json::Value>(&repo().join(p)).unwrap_or_else(|e| panic!("{p}: {e:#}"));
+    let slew = load("deploy/config/controller.toml")["controller"]["slew"]["attitude_rad_s"].as_f64().expect("controller.slew.attitude_rad_s");
+    let scenario = load("deploy/scenarios/hop.toml");
+    let hz = scenario["cameras"]["down"]["frame_rate_hz"].as_f64().expect("the downward camera's frame_rate_hz");
+    (slew, 1.0 / hz)
+}
+
 /// The pid of `service`'s current process from the launcher's lines.
 fn current_pid(p: &mut Proc, service: &str) -> Option<i32> {
     let started = format!("launch: started {service} (pid");
@@ -114,7 +125,6 @@ fn tail(p: &mut Proc) -> Vec<String> {
 }
 
 #[test]
-#[ignore = "open (issue 5): after the controller and gateway restarts the hop oscillates round its goal and does not land; run with --ignored"]
 fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     let (v, out) = (unique_vehicle("flt"), out_dir());
     let mut p = fly_hop(&v, &out, true);
@@ -127,14 +137,17 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     assert!(w.until(&mut p, Duration::from_secs(300), |w, _| tracking(w, 0, 20) && along(w)), "never tracking: {:#?}", tail(&mut p));
 
     let mut back = Vec::new();
+    let mut kills: Vec<(&str, Instant)> = Vec::new();
     for service in KILLED {
         let pid = current_pid(&mut p, service).unwrap_or_else(|| panic!("no pid of {service}"));
         let (commands_before, poses_before) = (w.log.len(), w.vo.len());
         // SAFETY: kill(2) on a process of this test's launcher.
         unsafe { libc::kill(pid, libc::SIGKILL) };
         let killed = Instant::now();
+        kills.push((service, killed));
         let restarted = w.until(&mut p, Duration::from_secs(10), |_, p| current_pid(p, service).is_some_and(|n| n != pid));
         assert!(restarted, "the launcher did not restart {service}: {:#?}", tail(&mut p));
+        let respawned = killed.elapsed();
         let new_pid = current_pid(&mut p, service).unwrap() as u32;
         assert!(
             w.until(&mut p, Duration::from_secs(20), |w, _| w.first_beat(service, new_pid).is_some()),
@@ -142,8 +155,8 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
             tail(&mut p)
         );
         let after = w.first_beat(service, new_pid).unwrap() - killed;
-        eprintln!("faults: {service} killed (pid {pid}), back as pid {new_pid} after {} ms", after.as_millis());
-        back.push((service, after));
+        eprintln!("faults: {service} killed (pid {pid}), back as pid {new_pid} after {} ms (started again after {} ms)", after.as_millis(), respawned.as_millis());
+        back.push((service, after, respawned));
         // The loop runs again: the controller commands a fresh pose after the restart.
         let flowing = w.until(&mut p, Duration::from_secs(60), |w, _| w.log.len() >= commands_before + 30 && w.vo.len() >= poses_before + 30);
         assert!(flowing || w.landing, "the loop did not resume after {service}'s restart: {:#?}", tail(&mut p));
@@ -159,9 +172,11 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     let status = p.wait_exit(Duration::from_secs(600)).expect("vnav fly did not finish");
     w.pump();
 
-    eprintln!("| service | back after kill -9 (ms) |\n|---|---|");
-    for (s, d) in &back {
-        eprintln!("| {s} | {} |", d.as_millis());
+    // Back = the new process's first heartbeat; started = the launcher's line naming it (its
+    // restart delay and the process's start), the rest is the service's own start-up.
+    eprintln!("| service | back after kill -9 (ms) | of which: the launcher started it again (ms) |\n|---|---|---|");
+    for (s, d, r) in &back {
+        eprintln!("| {s} | {} | {} |", d.as_millis(), r.as_millis());
     }
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(summary["success"].as_bool().unwrap() && status.success(), "{summary}");
@@ -169,22 +184,45 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     // slower: what must hold is that each is back before the lock-step simulation stops
     // waiting for it (the hop scenario's clock timeout, 5 s), so the vehicle's world never
     // moves on without it.
-    for (s, d) in &back {
+    for (s, d, _) in &back {
         assert!(*d <= Duration::from_secs(4), "{s} back after {d:?}");
     }
     assert!(w.offboard_seen, "never in OFFBOARD");
     assert!(w.failsafe.is_empty(), "the autopilot left OFFBOARD mid-flight (setpoints stale): {:?}", w.failsafe);
     // No jump: consecutive commands of one controller process (seq rises within one) ramp;
-    // a restarted one (seq starts again) starts level.
+    // a restarted one (seq starts again) starts level. "Ramp" is the controller's own slew
+    // limit over the time between the two commands' poses (their stamps; the controller's dt,
+    // which it clamps to 0.2 s), at least one camera frame, plus 25 %: 2.5 rad/s over a 30 Hz
+    // frame allows 0.083 rad and flags 0.104 (a restarted controller starting from a non-hover
+    // output, a limiter bypassed: 0.1-0.35 rad in one step).
+    let (slew, frame_s) = slew_and_frame();
+    let mut closest = 0.0f64; // the largest step as a share of its bound
+    // Where a jump came: after which kill, how long after it.
+    let when = |t: Instant| match kills.iter().rev().find(|k| k.1 <= t) {
+        Some((s, k)) => format!("{} ms after the {s} kill", (t - *k).as_millis()),
+        None => format!("{} ms before the first kill", kills.first().map(|k| (k.1 - t).as_millis()).unwrap_or(0)),
+    };
     for pair in w.log.windows(2) {
-        let (a, b) = (&pair[0].1, &pair[1].1);
+        let (a, (t, b)) = (&pair[0].1, &pair[1]);
         if b.stamp.seq < a.stamp.seq {
-            assert!(b.nav.roll.abs() < 0.05 && b.nav.pitch.abs() < 0.05, "restarted controller's first command {b:?}");
+            assert!(b.nav.roll.abs() < 0.05 && b.nav.pitch.abs() < 0.05, "restarted controller's first command {b:?}, {}", when(*t));
         } else {
             let (x, y) = (&a.nav, &b.nav);
-            assert!((x.roll - y.roll).abs() < 0.08 && (x.pitch - y.pitch).abs() < 0.08, "setpoint jump {x:?} -> {y:?}");
+            let dt = (b.stamp.stamp_ns.saturating_sub(a.stamp.stamp_ns) as f64 * 1e-9).clamp(frame_s, 0.2);
+            let jump = 1.25 * slew * dt;
+            closest = closest.max((x.roll - y.roll).abs().max((x.pitch - y.pitch).abs()) / jump);
+            assert!(
+                (x.roll - y.roll).abs() < jump && (x.pitch - y.pitch).abs() < jump,
+                "setpoint jump (≥ {jump:.3} rad) {x:?} -> {y:?} ({:?} → {:?}, seq {} → {}), {}",
+                a.mode,
+                b.mode,
+                a.stamp.seq,
+                b.stamp.seq,
+                when(*t)
+            );
         }
     }
+    eprintln!("faults: the largest roll/pitch step was {:.0} % of its bound ({} commands)", 100.0 * closest, w.log.len());
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -14,6 +14,7 @@ use anyhow::{Result, bail};
 use serde::Deserialize;
 
 use crate::access::{self, Access};
+use crate::qos::{Congestion, PriorityName, Qos, QosOverride};
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -62,6 +63,14 @@ pub struct Export {
     /// this, so one link config serves a 640 px and a 320 px camera alike.
     #[serde(default)]
     pub max_width: Option<u32>,
+    /// The topic's zenoh QoS on the link, when not its class's default ([`crate::qos`]):
+    /// `priority = "real-time"`, `congestion_control = "drop" | "block"`, `express = true`.
+    #[serde(default)]
+    pub priority: Option<PriorityName>,
+    #[serde(default)]
+    pub congestion_control: Option<Congestion>,
+    #[serde(default)]
+    pub express: Option<bool>,
 }
 
 impl Export {
@@ -69,6 +78,25 @@ impl Export {
     pub fn factor_for(&self, width: u32) -> u32 {
         let fit = self.max_width.map(|m| width.div_ceil(m.max(1))).unwrap_or(1);
         self.downscale.max(fit).max(1)
+    }
+
+    /// The QoS this export is sent with: its class's default and this export's overrides.
+    pub fn qos(&self, class: vnav_schemas::TopicClass) -> Qos {
+        Qos::of(class, &QosOverride { priority: self.priority, congestion_control: self.congestion_control, express: self.express })
+    }
+
+    /// An export of `topic` with every option at its default.
+    pub fn of(topic: &str) -> Export {
+        Export {
+            topic: topic.into(),
+            downscale: 1,
+            jpeg_quality: None,
+            max_rate_hz: 0.0,
+            max_width: None,
+            priority: None,
+            congestion_control: None,
+            express: None,
+        }
     }
 }
 
@@ -251,7 +279,7 @@ mod tests {
     #[test]
     fn refuses_echo_and_bad_values() {
         let mut c = LinkConfig { import: vec!["health/*".into()], ..Default::default() };
-        c.export.push(Export { topic: "health/vo".into(), downscale: 1, jpeg_quality: None, max_rate_hz: 0.0, max_width: None });
+        c.export.push(Export::of("health/vo"));
         assert!(c.validate().is_err());
         c.import.clear();
         c.export[0].jpeg_quality = Some(0);
@@ -369,10 +397,28 @@ mod tests {
 
     #[test]
     fn max_width_picks_the_factor_per_frame() {
-        let e = Export { topic: "camera/down/frame".into(), downscale: 1, jpeg_quality: Some(80), max_rate_hz: 0.0, max_width: Some(320) };
+        let e = Export { jpeg_quality: Some(80), max_width: Some(320), ..Export::of("camera/down/frame") };
         assert_eq!((e.factor_for(640), e.factor_for(320), e.factor_for(1280), e.factor_for(700)), (2, 1, 4, 3));
         assert_eq!(Export { downscale: 2, ..e.clone() }.factor_for(320), 2, "downscale is a minimum");
         assert_eq!(Export { max_width: None, ..e }.factor_for(640), 1);
+    }
+
+    #[test]
+    fn an_export_may_set_its_topics_qos() {
+        use zenoh::qos::{CongestionControl, Priority};
+        let f: BridgeFile = toml::from_str(
+            "[link]\n[[link.export]]\ntopic = \"vehicle/state\"\npriority = \"data-high\"\ncongestion_control = \"drop\"\n[[link.export]]\ntopic = \"vo/pose\"\n",
+        )
+        .unwrap();
+        let q = f.link.export[0].qos(vnav_schemas::TopicClass::State);
+        assert_eq!((q.priority, q.congestion_control, q.express), (Priority::DataHigh, CongestionControl::Drop, false));
+        assert_eq!(f.link.export[1].qos(vnav_schemas::TopicClass::State).priority, Priority::Data, "the class default");
+        assert!(toml::from_str::<BridgeFile>("[link]\n[[link.export]]\ntopic = \"vo/pose\"\ncongestion_control = \"sometimes\"\n").is_err());
+        // The shipped seed's split: the ground sends the controller's setpoints at real-time priority.
+        let ground: BridgeFile = toml::from_str(include_str!("../../../deploy/link/ground-seed.toml")).unwrap();
+        let cmd = ground.link.export.iter().find(|e| e.topic == "controller/command").unwrap();
+        let q = cmd.qos(vnav_schemas::TopicClass::Command);
+        assert_eq!((q.priority, q.congestion_control, q.express), (Priority::RealTime, CongestionControl::Block, true));
     }
 
     #[test]

@@ -5,7 +5,10 @@
 //! drone, taking every topic and turning the JPEG frames back into pixels; it sends
 //! `controller/command` at 30 Hz with the QoS the bridge gives commands). Once over a clean
 //! veth, once as Wi-Fi: 5 % loss, 30 ± 10 ms, 10 Mbit/s on both ends (`tc netem`; where the
-//! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do).
+//! kernel has no netem, iptables loss + tc tbf + a delay proxy, as the system tests do). That
+//! emulation is kinder than a radio in one way: the proxy holds the bytes between two TCP
+//! connections, so the TCP that crosses the lossy hop measures a round trip without the
+//! proxy's delay and recovers a lost segment sooner than it would over 30 ms each way.
 //!
 //! The link is the shipped one: with `[link.tls]` in the drone's link config (as shipped) the
 //! bench makes its own CA and identities (deploy/certs/make-certs.sh into a temp dir), the
@@ -17,6 +20,11 @@
 //! command latency ground → the drone's bus (where the gateway takes it), bandwidth per topic
 //! on the link (bytes as they travel, JPEG for frames). CLOCK_MONOTONIC is one clock for both
 //! namespaces, so the latencies are differences of stamps. Run as root (namespaces, tc).
+//! Commands that never arrive are counted (`commands_lost`), not hidden in the quantiles.
+//!
+//! Diagnostics (environment): `VNAV_BENCH_LINK_RTO_MIN_MS` sets a TCP `rto_min` on the link's
+//! route on both hosts (said in `impairment`); `VNAV_BENCH_LINK_DUMP=PATH` writes each
+//! received command's sequence number and latency to `PATH.false` (clean) / `PATH.true`.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -57,6 +65,16 @@ struct Impair {
     delay_ms: u64,
     jitter_ms: u64,
     rate_mbit: u64,
+}
+
+/// The emulated link's queue (tc tbf `latency`), see [`Hosts::impair`].
+const QUEUE_MS: u64 = 50;
+
+/// `VNAV_BENCH_LINK_RTO_MIN_MS`: a TCP `rto_min` on both hosts' route of the link (an OS
+/// setting a deployment may make; Linux's default floor is 200 ms), said in the figures'
+/// `impairment` when set.
+fn rto_min_ms() -> Option<u64> {
+    std::env::var("VNAV_BENCH_LINK_RTO_MIN_MS").ok().and_then(|v| v.parse().ok())
 }
 
 fn sh(args: &[&str]) -> Result<()> {
@@ -113,7 +131,14 @@ impl Hosts {
             return Ok((None, format!("tc netem on both ends: {what}")));
         }
         for (ns, dev) in [(&self.drone, &self.devs[0]), (&self.ground, &self.devs[1])] {
-            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", "400ms"])?;
+            // At most 50 ms of queue at the rate: a Wi-Fi driver's AQM (mac80211's fq_codel
+            // aims at 20 ms) keeps about this much; a longer tail-drop queue is bufferbloat
+            // that holds the drone's ACKs of the commands behind seconds of frames.
+            sh(&["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "tbf", "rate", &format!("{}mbit", i.rate_mbit), "burst", "32kbit", "latency", &format!("{QUEUE_MS}ms")])?;
+            if let Some(rto) = rto_min_ms() {
+                let net = format!("{}.0/24", self.drone_addr.rsplit_once('.').map(|(n, _)| n).unwrap_or(&self.drone_addr));
+                sh(&["ip", "-n", ns, "route", "replace", &net, "dev", dev, "rto_min", &format!("{rto}ms")])?;
+            }
             sh(&[
                 "ip", "netns", "exec", ns, "iptables", "-A", "INPUT", "-i", dev, "-m", "statistic", "--mode", "random", "--probability",
                 &format!("{}", i.loss_pct / 100.0), "-j", "DROP",
@@ -121,8 +146,12 @@ impl Hosts {
         }
         let why = netem.unwrap_err().to_string();
         let how = format!(
-            "NOT tc netem (this kernel has none: {why}); emulated: {}% loss per direction by iptables statistic, {} Mbit/s by tc tbf, {}±{} ms by a userspace delay proxy on the ground (vnav-testpeer delay-proxy)",
-            i.loss_pct, i.rate_mbit, i.delay_ms, i.jitter_ms
+            "NOT tc netem (this kernel has none: {why}); emulated: {}% loss per direction by iptables statistic, {} Mbit/s by tc tbf ({QUEUE_MS} ms queue), {}±{} ms by a userspace delay proxy on the ground (vnav-testpeer delay-proxy){}",
+            i.loss_pct,
+            i.rate_mbit,
+            i.delay_ms,
+            i.jitter_ms,
+            rto_min_ms().map(|r| format!("; TCP rto_min {r} ms on the link's route")).unwrap_or_default()
         );
         eprintln!("bench link: {how}");
         Ok((Some((i.delay_ms, i.jitter_ms)), how))
@@ -141,6 +170,9 @@ struct Proc(Child);
 
 impl Drop for Proc {
     fn drop(&mut self) {
+        if let Ok(Some(_)) = self.0.try_wait() {
+            return; // already reaped: its pid may be another process's now
+        }
         // SAFETY: kill(2) on our own child.
         unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -178,19 +210,33 @@ pub fn run(o: &Options) -> Result<Value> {
     let mut out = serde_json::Map::new();
     for (name, impair) in CONDITIONS {
         let mut runs = Vec::new();
-        for k in 1..=o.repeats {
+        // A run that fails (a process of the link died: zenoh 1.10's TLS link has a known data
+        // race, eclipse-zenoh/zenoh#2557) is said and counted, and run again, up to `repeats`
+        // failures per condition.
+        let mut failures: Vec<String> = Vec::new();
+        while runs.len() < o.repeats {
+            let k = runs.len() + 1;
             eprintln!(
                 "bench link: {name} link{}, run {k}/{}",
                 impair.map(|i| format!(" ({}% loss, {}±{} ms, {} Mbit/s)", i.loss_pct, i.delay_ms, i.jitter_ms, i.rate_mbit)).unwrap_or_default(),
                 o.repeats
             );
-            let r = one_condition(o, &root, &scenario, impair)?;
-            eprintln!("bench link: {name} run {k}: {r}");
-            runs.push(r);
+            match one_condition(o, &root, &scenario, impair) {
+                Ok(r) => {
+                    eprintln!("bench link: {name} run {k}: {r}");
+                    runs.push(r);
+                }
+                Err(e) if failures.len() < o.repeats => {
+                    eprintln!("bench link: {name} run {k} FAILED, run again: {e:#}");
+                    failures.push(format!("{e:#}"));
+                }
+                Err(e) => return Err(e.context(format!("{name}: {} runs failed", failures.len() + 1))),
+            }
         }
         let mut m = median_of(&runs);
         if let Some(obj) = m.as_object_mut() {
             obj.insert("runs".into(), json!(runs.len()));
+            obj.insert("failed_runs".into(), json!(failures));
         }
         out.insert(name.to_string(), m);
     }
@@ -310,8 +356,9 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
             let _ = tx.send(l);
         }
     });
-    let probe = Proc(probe);
+    let mut probe = Proc(probe);
     let mut latencies = Vec::new();
+    let mut seqs = Vec::new();
     let mut source_frames = 0u64;
     let (mut measuring_since, mut result) = (None::<Instant>, None);
     let deadline = Instant::now() + Duration::from_secs_f64(o.seconds + 90.0);
@@ -319,6 +366,7 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         while let Some(cmd) = commands.recv()? {
             let now = monotonic_ns();
             latencies.push(now.saturating_sub(cmd.stamp.stamp_ns) as f64 * 1e-6);
+            seqs.push(cmd.stamp.seq);
             measuring_since.get_or_insert_with(Instant::now);
         }
         while let Some(f) = down.recv()? {
@@ -329,8 +377,12 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
         }
         match rx.try_recv() {
             Ok(line) if line.starts_with('{') => result = Some(serde_json::from_str::<Value>(&line)?),
+            // Polled every 2 ms: at most 2 ms (1 ms on average) of each command's latency.
             Ok(_) | Err(mpsc::TryRecvError::Empty) => std::thread::sleep(Duration::from_millis(2)),
-            Err(mpsc::TryRecvError::Disconnected) => bail!("the ground probe ended without figures"),
+            Err(mpsc::TryRecvError::Disconnected) => {
+                let status = probe.0.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
+                bail!("the ground probe ended without figures ({status}; its stderr above says why)")
+            }
         }
     }
     drop(probe);
@@ -343,11 +395,28 @@ fn one_condition(o: &Options, root: &Path, scenario: &str, impair: Option<Impair
     let obj = r.as_object_mut().context("probe figures")?;
     obj.insert("command_latency_ms_p50".into(), json!(quantile(&latencies, 0.5)));
     obj.insert("command_latency_ms_p99".into(), json!(quantile(&latencies, 0.99)));
+    obj.insert("command_latency_ms_p90".into(), json!(quantile(&latencies, 0.9)));
+    obj.insert("command_latency_ms_p95".into(), json!(quantile(&latencies, 0.95)));
+    if let Ok(dump) = std::env::var("VNAV_BENCH_LINK_DUMP") {
+        let _ = std::fs::write(format!("{dump}.{}", impair.is_some()), seqs.iter().zip(&latencies).map(|(s, l)| format!("{s} {l:.2}\n")).collect::<String>());
+    }
     obj.insert("commands_received".into(), json!(latencies.len()));
+    // Sent and never received (gaps in the sequence; not the few still on the way at the end):
+    // they have no latency, so the quantiles above do not see them.
+    obj.insert("commands_lost".into(), json!(gaps(&seqs)));
     obj.insert("camera_down_source_fps".into(), json!(source_fps));
     obj.insert("impairment".into(), json!(impairment));
     obj.insert("secured".into(), json!(if tls.is_some() { "mutual TLS + access control" } else { "plain tcp" }));
     Ok(r)
+}
+
+/// How many sequence numbers between the first and the last of `seqs` never came.
+fn gaps(seqs: &[u64]) -> u64 {
+    let (Some(lo), Some(hi)) = (seqs.iter().min(), seqs.iter().max()) else { return 0 };
+    let mut seen: Vec<u64> = seqs.to_vec();
+    seen.sort_unstable();
+    seen.dedup();
+    (hi - lo + 1).saturating_sub(seen.len() as u64)
 }
 
 /// The layout: per condition the five figures, nothing else.
@@ -373,6 +442,9 @@ pub fn print_table(r: &Value) {
     let f = |v: &Value| v.as_f64().map(|x| format!("{x:.1}")).unwrap_or_else(|| "-".into());
     for c in ["clean", "netem"] {
         println!("{c}: link {}, impairment {}, medians of {} runs", r[c]["secured"].as_str().unwrap_or("?"), r[c]["impairment"].as_str().unwrap_or("?"), r[c]["runs"]);
+        for f in r[c]["failed_runs"].as_array().into_iter().flatten() {
+            println!("{c}: a failed run (run again): {}", f.as_str().unwrap_or("?"));
+        }
     }
     println!();
     println!("| figure | clean | netem (5 % loss, 30±10 ms, 10 Mbit/s) | target (netem) |");
@@ -386,6 +458,7 @@ pub fn print_table(r: &Value) {
     row("frontal frame latency p50 (ms)", "camera_front_latency_ms_p50", "");
     row("command latency ground → drone bus p50 (ms)", "command_latency_ms_p50", "");
     row("command latency ground → drone bus p99 (ms)", "command_latency_ms_p99", "≤ 100");
+    row("commands lost on the link (of ~30/s)", "commands_lost", "");
     let mut topics: Vec<String> = Vec::new();
     for c in ["clean", "netem"] {
         if let Some(m) = r[c]["bandwidth_kbit"].as_object() {
@@ -433,7 +506,10 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
         subs.push(sub);
     }
     drop(tx);
-    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, &topics::CONTROLLER_COMMAND.spec)?;
+    // With the QoS the ground's bridge gives its commands (its export's, else the class's).
+    let spec = &topics::CONTROLLER_COMMAND.spec;
+    let export = file.link.export.iter().find(|e| e.topic == spec.name).cloned().unwrap_or_else(|| vnav_link::config::Export::of(&spec.name));
+    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, spec, export.qos(spec.class))?;
     // Up: the first frame from the drone; then 2 s of warm-up; then the measurement.
     let up_deadline = Instant::now() + Duration::from_secs(60);
     let mut up = None;
@@ -528,6 +604,14 @@ mod tests {
         assert_eq!(m["bandwidth_kbit"]["b"], 5.0, "over the runs that have it (the lower middle of two)");
         assert_eq!(m["x"], "text", "text the runs agree on is kept");
         assert!(median_of(&[json!({"x": "a"}), json!({"x": "b"})])["x"].is_null());
+    }
+
+    #[test]
+    fn lost_commands_are_the_gaps_in_the_sequence() {
+        assert_eq!(gaps(&[1, 2, 3, 4]), 0);
+        assert_eq!(gaps(&[3, 1, 7, 2]), 3, "4, 5 and 6 never came");
+        assert_eq!(gaps(&[5, 5, 6]), 0);
+        assert_eq!(gaps(&[]), 0);
     }
 
     #[test]
