@@ -19,12 +19,15 @@
 //! attitude wobble.
 //!
 //! Scoring (per encounter):
-//! - the distance to the obstacle is to its nearest part the vehicle's body
-//!   (0.52 × 0.13 m, the controller's `uav_width_m` × `uav_height_m`) would
-//!   strike flying on: the obstacle "situated in the UAV path" of Table 4.1.
-//!   For a tree whose crown hangs into that band this is the crown (the
-//!   vehicle meets it before the trunk); a crown above it is not in the path,
-//!   and detecting it is early;
+//! - the distance to the obstacle is to its nearest part inside the
+//!   controller's safety envelope flying on: the vehicle's body (0.52 × 0.13 m,
+//!   the controller's `uav_width_m` × `uav_height_m`) grown by Eq. 5.11's
+//!   20 cm each side, the space the controller keeps clear when it avoids.
+//!   For a tree whose crown hangs into that envelope this is the crown (the
+//!   controller has to avoid it before the trunk); a crown above it is not in
+//!   the path, and detecting it is early. The rate scored on the bare body
+//!   (the session-5 definition, where such a crown detected ~1 s before
+//!   contact counted as early against the trunk) is printed beside it;
 //! - textured, flight: success when the first detection happens with the
 //!   surface between 0.5 and 1.2 m (the target); earlier is "early",
 //!   none before 0.5 m "missed";
@@ -245,6 +248,8 @@ enum Geom {
 /// controller's `uav_width_m` / `uav_height_m` (deploy/config/controller.toml,
 /// the AR.Drone 2.0 body of the seed, Sec. 4.3).
 const BODY_M: (f64, f64) = (0.52, 0.13);
+/// Eq. 5.11's margin each side of the body (the controller's `margin_m`).
+const SAFETY_MARGIN_M: f64 = 0.2;
 
 impl Geom {
     /// Distance (m) from north `x` to the nearest part of the obstacle the
@@ -257,10 +262,23 @@ impl Geom {
         self.within(x, alt, BODY_M.0 / 2.0, BODY_M.1 / 2.0)
     }
 
+    /// Distance from north `x` to the nearest part inside the controller's
+    /// safety envelope flying on: the body grown by Eq. 5.11's margin each side
+    /// (sampled on a 17 × 9 grid, edges included).
+    fn in_envelope(&self, x: f64, alt: f64) -> Option<f64> {
+        self.within_grid(x, alt, BODY_M.0 / 2.0 + SAFETY_MARGIN_M, BODY_M.1 / 2.0 + SAFETY_MARGIN_M, 8)
+    }
+
     /// Nearest part ahead within `hw` sideways and `hh` up or down of the camera.
     fn within(&self, x: f64, alt: f64, hw: f64, hh: f64) -> Option<f64> {
-        (0..9)
-            .flat_map(|i| (0..5).map(move |j| (-hw + hw * i as f64 / 4.0, alt - hh + hh * j as f64 / 2.0)))
+        self.within_grid(x, alt, hw, hh, 4)
+    }
+
+    /// [`Self::within`] on a (2n + 1) × (n + 1) grid.
+    fn within_grid(&self, x: f64, alt: f64, hw: f64, hh: f64, n: usize) -> Option<f64> {
+        let (nf, hf) = (n as f64, n as f64 / 2.0);
+        (0..=2 * n)
+            .flat_map(|i| (0..=n).map(move |j| (-hw + hw * i as f64 / nf, alt - hh + hh * j as f64 / hf)))
             .filter_map(|(y, h)| self.distance(x, y, h))
             .min_by(f64::total_cmp)
     }
@@ -404,11 +422,12 @@ struct Encounter {
     indoor: bool,
     scenario: Scenario,
     speed: f64,
-    /// Surface distance (m) and true time to contact (s) at the first detection.
+    /// At the first detection, the distance (m) to the nearest part inside the
+    /// controller's safety envelope (body + Eq. 5.11's 20 cm each side) and its
+    /// true time to contact (s): what is scored.
     first: Option<(f64, f64)>,
-    /// At the first detection, the nearest part within the controller's
-    /// safety envelope (body + Eq. 5.11's 20 cm each side): diagnostics.
-    first_envelope_m: Option<f64>,
+    /// The same for the bare body (the session-5 score, printed beside).
+    first_body: Option<(f64, f64)>,
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
@@ -436,11 +455,11 @@ impl Encounter {
     /// Success as a textured obstacle (the rate before session 5
     /// set the low-texture boxes apart).
     fn success_as_textured(&self) -> bool {
-        match (self.scenario, self.first) {
-            (Scenario::Flight, Some((d, _))) => (0.5..=1.2).contains(&d),
-            (Scenario::Hover, Some((_, ttc))) => (0.5..=1.2).contains(&ttc),
-            _ => false,
-        }
+        in_window(self.scenario, self.first)
+    }
+    /// Success of a textured obstacle scored on the bare body (session 5).
+    fn success_body_path(&self) -> bool {
+        in_window(self.scenario, self.first_body)
     }
     /// Success as in the module docs.
     fn success(&self) -> bool {
@@ -456,6 +475,16 @@ impl Encounter {
             (Scenario::Hover, Some((_, t))) => t > 1.2,
             _ => false,
         }
+    }
+}
+
+/// The window: first detected 0.5-1.2 m away in flight, 0.5-1.2 s to
+/// contact in hover.
+fn in_window(scenario: Scenario, first: Option<(f64, f64)>) -> bool {
+    match (scenario, first) {
+        (Scenario::Flight, Some((d, _))) => (0.5..=1.2).contains(&d),
+        (Scenario::Hover, Some((_, ttc))) => (0.5..=1.2).contains(&ttc),
+        _ => false,
     }
 }
 
@@ -632,7 +661,7 @@ impl Worker {
             eprintln!("  obstacle surfaces: {}", describe_surfaces(&placed.obstacle, &self.tx));
         }
         let low_texture = self.tx.low_texture(&placed.obstacle);
-        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_envelope_m: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
+        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_body: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -710,8 +739,9 @@ impl Worker {
                 if d.detected && e.first.is_none() {
                     // Shift the surface distance to the compared-frame midpoint? No:
                     // the decision is taken now, at this frame's distance.
-                    e.first = Some((dist, dist / speed));
-                    e.first_envelope_m = placed.geom.within(cam_x + shift, alt, BODY_M.0 / 2.0 + 0.2, BODY_M.1 / 2.0 + 0.2);
+                    e.first_body = Some((dist, dist / speed));
+                    let env = placed.geom.in_envelope(cam_x + shift, alt).map_or(dist, |d| d.min(dist));
+                    e.first = Some((env, env / speed));
                     // In hover the camera is still and the obstacle came
                     // closer: judge the zones against where it is now.
                     if !matches!(kind, Kind::Wall | Kind::Textureless) {
@@ -928,6 +958,8 @@ pub fn run(o: &Options) -> Result<Value> {
     // The rate as before session 5, the low-texture boxes counted as textured.
     let labelled: Vec<&Encounter> = enc.iter().filter(|e| e.kind != Kind::Textureless).collect();
     let ok_labelled = labelled.iter().filter(|e| e.success_as_textured()).count();
+    // Scored on the bare body instead of the safety envelope (session 5).
+    let ok_body = textured.iter().filter(|e| e.success_body_path()).count();
     let neg_s: f64 = neg.iter().map(|n| n.2).sum();
     let alarms: usize = neg.iter().map(|n| n.1).sum();
     let fa10 = alarms as f64 / (neg_s / 600.0);
@@ -999,7 +1031,7 @@ pub fn run(o: &Options) -> Result<Value> {
         .filter(|e| !e.success())
         .map(|e| {
             json!({"index": e.index, "type": e.type_name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
-                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_envelope_m": e.first_envelope_m,
+                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_body_m": e.first_body.map(|f| f.0),
                 "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
         })
         .collect();
@@ -1010,6 +1042,7 @@ pub fn run(o: &Options) -> Result<Value> {
         "detection_rate_pct": pct(ok, textured.len()),
         "low_texture_box_encounters": labelled.len() - textured.len(),
         "detection_rate_pct_incl_low_texture_boxes": pct(ok_labelled, labelled.len()),
+        "detection_rate_pct_body_path": pct(ok_body, textured.len()),
         "false_alarms_per_10min": fa10,
         "negative_minutes": neg_s / 60.0,
         "false_alarms": alarms,
@@ -1091,10 +1124,11 @@ pub fn print_table(v: &Value) {
     }
     let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
     println!(
-        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact): {:.1} % of {}",
+        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact, nearest part in the safety envelope): {:.1} % of {}",
         f("detection_rate_pct"),
         v["textured_encounters"]
     );
+    println!("  scored on the bare body instead of the safety envelope (session 5): {:.1} %", f("detection_rate_pct_body_path"));
     println!(
         "  with the low-texture boxes counted as textured (before session 5): {:.1} % of {}",
         f("detection_rate_pct_incl_low_texture_boxes"),
@@ -1141,13 +1175,14 @@ pub fn replay(spec: &str, seed: u64, cfg: ObstacleConfig) -> Result<Vec<String>>
                 eprintln!("encounter {i}:");
                 let e = w.approach(i, seed, cfg, None, true)?;
                 format!(
-                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} cannot_see {}/{} max_scale {:.3}",
+                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} (body {:?}) cannot_see {}/{} max_scale {:.3}",
                     e.type_name(),
                     if e.indoor { "indoor" } else { "outdoor" },
                     e.scenario,
                     e.speed,
                     if e.success() { "ok" } else if e.early() { "EARLY" } else { "MISSED" },
                     e.first,
+                    e.first_body,
                     e.cannot_see,
                     e.evaluated,
                     e.max_scale
@@ -1227,6 +1262,24 @@ mod tests {
         for l in replay(&spec, 1, cfg).unwrap() {
             println!("{l}");
         }
+    }
+
+    #[test]
+    fn a_crown_inside_the_safety_envelope_is_what_the_uav_meets_first() {
+        // Camera 1.2 m up; the body band ends 6.5 cm above it, the envelope 26.5 cm.
+        // Crown bottom 10 cm above the body band: the body meets the trunk, the
+        // envelope the crown, 0.6 m wide at the envelope's top.
+        let alt = 1.2;
+        let hh = 0.5;
+        let tree = Geom::Tree { n: 3.0, e: 0.0, trunk: 0.1, hc: alt + BODY_M.1 / 2.0 + 0.1 + hh, hh, rc: 1.0 };
+        assert!((tree.in_path(0.0, alt).unwrap() - 2.9).abs() < 1e-9);
+        assert!((tree.in_envelope(0.0, alt).unwrap() - 2.4).abs() < 1e-9);
+        // A crown 30 cm above the band is outside the envelope too: the trunk.
+        let high = Geom::Tree { n: 3.0, e: 0.0, trunk: 0.1, hc: alt + BODY_M.1 / 2.0 + 0.3 + hh, hh, rc: 1.0 };
+        assert!((high.in_envelope(0.0, alt).unwrap() - 2.9).abs() < 1e-9);
+        // A pillar or a wall is as near to the envelope as to the body.
+        let pillar = Geom::Cylinder { n: 3.0, e: 0.0, r: 0.3, top: 2.0 };
+        assert!((pillar.in_path(0.5, alt).unwrap() - pillar.in_envelope(0.5, alt).unwrap()).abs() < 1e-9);
     }
 
     #[test]
