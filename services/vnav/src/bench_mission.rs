@@ -7,8 +7,9 @@
 //!   over every command of the flights.
 //! - **Missions**: `--missions N` lock-step hall missions (`deploy/missions/hall.toml`'s
 //!   map and world) flown on VO alone, `--jobs` at a time. Each has a goal drawn from the
-//!   map's free cells at least 6 m from the take-off point, and up to two unmapped frontal
-//!   obstacles standing on the two longest legs (≥ 3 m) of the path the optimal planner
+//!   map's free cells at least 6 m from the take-off point, and up to
+//!   `--obstacles-per-mission` (default two) unmapped frontal obstacles standing on as many
+//!   longest legs (≥ 3 m) of the path the optimal planner
 //!   finds, 40-60 % along them: a person (one of the photographs, a 0.6 × 1.8 m panel
 //!   facing the UAV), a textured box or a textured pillar, with the real detector in the
 //!   loop. Success = landed within the mission's tolerance of the goal (truth) without
@@ -23,7 +24,8 @@
 //! `{"latency_ms_p50", "latency_ms_p99", "missions", "mission_success_pct",
 //! "final_error_m_median", "avoidance_encounters", "avoidance_success_pct"}` plus
 //! `avoidance_not_reached`, `avoidance_success_pct_by_mission`, `vo_drift_m_median`,
-//! `latency_samples`, `missions_flown`, `per_mission` and `machine`.
+//! `latency_samples`, `latency_per_flight_ms` (each real-time flight's p50, p99, max), `missions_flown`,
+//! `per_mission` and `machine`.
 
 use std::path::PathBuf;
 
@@ -51,6 +53,8 @@ pub struct Options {
     /// Keep every mission's flight record (flight.csv, flight.svg, summary.json,
     /// scenario) under this directory instead of a temporary one.
     pub keep: Option<PathBuf>,
+    /// Unmapped obstacles per mission, at most (one per longest leg).
+    pub obstacles_per_mission: usize,
 }
 
 const PHOTOS: [&str; 3] = ["astronaut.png", "chelsea.png", "coffee.png"];
@@ -106,7 +110,7 @@ fn frontal_obstacle(rng: &mut ChaCha8Rng, position: [f64; 3], heading: f64) -> O
 
 /// A randomised hall mission: the goal, the scenario with the unmapped obstacles on the
 /// path, and their indices in the scenario's obstacle list.
-fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usize, seed: u64) -> Result<([f64; 2], Scenario, Vec<usize>)> {
+fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usize, seed: u64, per_mission: usize) -> Result<([f64; 2], Scenario, Vec<usize>)> {
     let mut free = Vec::new();
     for ix in 0..map.width() {
         for iy in 0..map.height() {
@@ -131,7 +135,7 @@ fn randomise(rng: &mut ChaCha8Rng, base: &Scenario, map: &OccupancyGrid, i: usiz
     // The mapped block stays; the unmapped person of the hall is replaced by this mission's.
     s.world.obstacles.retain(|o| !matches!(o.shape, ShapeSpec::Panel { .. }));
     let mut unmapped = Vec::new();
-    for &(k, len) in legs.iter().take(2).filter(|(_, len)| *len >= 3.0) {
+    for &(k, len) in legs.iter().take(per_mission).filter(|(_, len)| *len >= 3.0) {
         let f = rng.random_range(0.4..0.6);
         let (a, b) = (&w[k - 1], &w[k]);
         let heading = (b.y - a.y).atan2(b.x - a.x);
@@ -170,9 +174,22 @@ pub fn run(o: &Options) -> Result<Value> {
     let base_mission = MissionSpec::load(&hall)?;
 
     let mut latencies = Vec::new();
+    // Each flight's own figures too: a stall in one flight shows as its p99 alone.
+    let mut per_flight = Vec::new();
     for k in 0..o.latency_flights {
         eprintln!("bench mission: real-time latency flight {}/{}", k + 1, o.latency_flights);
         let (_, log) = fly::fly_mission(&base_mission, &root, &fly_options(false, work.join(format!("latency-{k}")), 1000 + k)?)?;
+        let l = &log.latencies_ms;
+        let q = |p: f64| (!l.is_empty()).then(|| crate::stats::quantile(l, p));
+        eprintln!(
+            "bench mission: latency flight {}: p50 {} ms, p99 {} ms, max {} ms over {} commands",
+            k + 1,
+            q(0.5).map_or("-".into(), |x| format!("{x:.1}")),
+            q(0.99).map_or("-".into(), |x| format!("{x:.1}")),
+            q(1.0).map_or("-".into(), |x| format!("{x:.1}")),
+            l.len()
+        );
+        per_flight.push(json!({"p50": q(0.5), "p99": q(0.99), "max": q(1.0), "samples": l.len()}));
         latencies.extend(log.latencies_ms);
     }
 
@@ -183,7 +200,7 @@ pub fn run(o: &Options) -> Result<Value> {
     // Drawn in order first, so the missions do not depend on --jobs.
     let mut todo = Vec::new();
     for i in 0..o.missions {
-        let (goal, scenario, unmapped) = randomise(&mut rng, &base, &map, i, o.seed)?;
+        let (goal, scenario, unmapped) = randomise(&mut rng, &base, &map, i, o.seed, o.obstacles_per_mission)?;
         if !o.only.is_empty() && !o.only.contains(&i) {
             continue;
         }
@@ -196,6 +213,11 @@ pub fn run(o: &Options) -> Result<Value> {
         todo.push((i, m, unmapped));
     }
     let planned = todo.len();
+    eprintln!(
+        "bench mission: {planned} missions drawn (seed {}), {} unmapped obstacles on their paths",
+        o.seed,
+        todo.iter().map(|t| t.2.len()).sum::<usize>()
+    );
     // SIGINT/SIGTERM stop the whole run (each flight also stops on them).
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
@@ -203,7 +225,8 @@ pub fn run(o: &Options) -> Result<Value> {
     let queue = std::sync::Mutex::new(todo.into_iter());
     let flown = std::sync::Mutex::new(Vec::<Flown>::new());
     let write_json = |flown: &[Flown]| -> Result<Value> {
-        let v = figures(planned, &latencies, flown, base_mission.vehicle_radius_m);
+        let mut v = figures(planned, &latencies, flown, base_mission.vehicle_radius_m);
+        v["latency_per_flight_ms"] = Value::Array(per_flight.clone());
         if let Some(p) = &o.json {
             std::fs::write(p, serde_json::to_string_pretty(&v)?).with_context(|| format!("writing {}", p.display()))?;
         }

@@ -19,15 +19,17 @@
 //! attitude wobble.
 //!
 //! Scoring (per encounter):
-//! - the distance to the obstacle is to its nearest part inside the
-//!   controller's safety envelope flying on: the vehicle's body (0.52 × 0.13 m,
-//!   the controller's `uav_width_m` × `uav_height_m`) grown by Eq. 5.11's
-//!   20 cm each side, the space the controller keeps clear when it avoids.
-//!   For a tree whose crown hangs into that envelope this is the crown (the
-//!   controller has to avoid it before the trunk); a crown above it is not in
-//!   the path, and detecting it is early. The rate scored on the bare body
-//!   (the session-5 definition, where such a crown detected ~1 s before
-//!   contact counted as early against the trunk) is printed beside it;
+//! - the distance to the obstacle is to its nearest part the vehicle's body
+//!   (0.52 × 0.13 m, the controller's `uav_width_m` × `uav_height_m`) would
+//!   strike flying on: the obstacle "situated in the UAV path" of Table 4.1.
+//!   For a tree whose crown hangs into that band this is the crown (the
+//!   vehicle meets it before the trunk); a crown above it is not in the path,
+//!   and detecting it is early. The same rate scored on the nearest part inside
+//!   the controller's safety envelope (the body grown by Eq. 5.11's 20 cm each
+//!   side) is printed beside it: a crown hanging just above the body band is
+//!   then what counts, which makes the ~1 s-to-contact detections of such
+//!   crowns on time, and late the trees whose crown enters the envelope out of
+//!   the camera's view;
 //! - textured, flight: success when the first detection happens with the
 //!   surface between 0.5 and 1.2 m (the target); earlier is "early",
 //!   none before 0.5 m "missed";
@@ -422,12 +424,11 @@ struct Encounter {
     indoor: bool,
     scenario: Scenario,
     speed: f64,
-    /// At the first detection, the distance (m) to the nearest part inside the
-    /// controller's safety envelope (body + Eq. 5.11's 20 cm each side) and its
-    /// true time to contact (s): what is scored.
+    /// Surface distance (m) and true time to contact (s) at the first detection.
     first: Option<(f64, f64)>,
-    /// The same for the bare body (the session-5 score, printed beside).
-    first_body: Option<(f64, f64)>,
+    /// The same for the nearest part inside the controller's safety envelope
+    /// (body + Eq. 5.11's 20 cm each side): the rate printed beside.
+    first_envelope: Option<(f64, f64)>,
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
@@ -457,9 +458,9 @@ impl Encounter {
     fn success_as_textured(&self) -> bool {
         in_window(self.scenario, self.first)
     }
-    /// Success of a textured obstacle scored on the bare body (session 5).
-    fn success_body_path(&self) -> bool {
-        in_window(self.scenario, self.first_body)
+    /// Success of a textured obstacle scored on the safety envelope.
+    fn success_envelope(&self) -> bool {
+        in_window(self.scenario, self.first_envelope)
     }
     /// Success as in the module docs.
     fn success(&self) -> bool {
@@ -661,7 +662,7 @@ impl Worker {
             eprintln!("  obstacle surfaces: {}", describe_surfaces(&placed.obstacle, &self.tx));
         }
         let low_texture = self.tx.low_texture(&placed.obstacle);
-        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_body: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
+        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_envelope: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -739,9 +740,9 @@ impl Worker {
                 if d.detected && e.first.is_none() {
                     // Shift the surface distance to the compared-frame midpoint? No:
                     // the decision is taken now, at this frame's distance.
-                    e.first_body = Some((dist, dist / speed));
+                    e.first = Some((dist, dist / speed));
                     let env = placed.geom.in_envelope(cam_x + shift, alt).map_or(dist, |d| d.min(dist));
-                    e.first = Some((env, env / speed));
+                    e.first_envelope = Some((env, env / speed));
                     // In hover the camera is still and the obstacle came
                     // closer: judge the zones against where it is now.
                     if !matches!(kind, Kind::Wall | Kind::Textureless) {
@@ -958,8 +959,8 @@ pub fn run(o: &Options) -> Result<Value> {
     // The rate as before session 5, the low-texture boxes counted as textured.
     let labelled: Vec<&Encounter> = enc.iter().filter(|e| e.kind != Kind::Textureless).collect();
     let ok_labelled = labelled.iter().filter(|e| e.success_as_textured()).count();
-    // Scored on the bare body instead of the safety envelope (session 5).
-    let ok_body = textured.iter().filter(|e| e.success_body_path()).count();
+    // Scored on the safety envelope instead of the body.
+    let ok_envelope = textured.iter().filter(|e| e.success_envelope()).count();
     let neg_s: f64 = neg.iter().map(|n| n.2).sum();
     let alarms: usize = neg.iter().map(|n| n.1).sum();
     let fa10 = alarms as f64 / (neg_s / 600.0);
@@ -1031,7 +1032,7 @@ pub fn run(o: &Options) -> Result<Value> {
         .filter(|e| !e.success())
         .map(|e| {
             json!({"index": e.index, "type": e.type_name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
-                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_body_m": e.first_body.map(|f| f.0),
+                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_envelope_m": e.first_envelope.map(|f| f.0),
                 "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
         })
         .collect();
@@ -1042,7 +1043,7 @@ pub fn run(o: &Options) -> Result<Value> {
         "detection_rate_pct": pct(ok, textured.len()),
         "low_texture_box_encounters": labelled.len() - textured.len(),
         "detection_rate_pct_incl_low_texture_boxes": pct(ok_labelled, labelled.len()),
-        "detection_rate_pct_body_path": pct(ok_body, textured.len()),
+        "detection_rate_pct_envelope": pct(ok_envelope, textured.len()),
         "false_alarms_per_10min": fa10,
         "negative_minutes": neg_s / 60.0,
         "false_alarms": alarms,
@@ -1124,11 +1125,11 @@ pub fn print_table(v: &Value) {
     }
     let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
     println!(
-        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact, nearest part in the safety envelope): {:.1} % of {}",
+        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact): {:.1} % of {}",
         f("detection_rate_pct"),
         v["textured_encounters"]
     );
-    println!("  scored on the bare body instead of the safety envelope (session 5): {:.1} %", f("detection_rate_pct_body_path"));
+    println!("  scored on the nearest part inside the safety envelope (body + 20 cm each side): {:.1} %", f("detection_rate_pct_envelope"));
     println!(
         "  with the low-texture boxes counted as textured (before session 5): {:.1} % of {}",
         f("detection_rate_pct_incl_low_texture_boxes"),
@@ -1175,14 +1176,14 @@ pub fn replay(spec: &str, seed: u64, cfg: ObstacleConfig) -> Result<Vec<String>>
                 eprintln!("encounter {i}:");
                 let e = w.approach(i, seed, cfg, None, true)?;
                 format!(
-                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} (body {:?}) cannot_see {}/{} max_scale {:.3}",
+                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} (envelope {:?}) cannot_see {}/{} max_scale {:.3}",
                     e.type_name(),
                     if e.indoor { "indoor" } else { "outdoor" },
                     e.scenario,
                     e.speed,
                     if e.success() { "ok" } else if e.early() { "EARLY" } else { "MISSED" },
                     e.first,
-                    e.first_body,
+                    e.first_envelope,
                     e.cannot_see,
                     e.evaluated,
                     e.max_scale
@@ -1265,7 +1266,7 @@ mod tests {
     }
 
     #[test]
-    fn a_crown_inside_the_safety_envelope_is_what_the_uav_meets_first() {
+    fn the_safety_envelope_reaches_a_crown_the_body_passes_under() {
         // Camera 1.2 m up; the body band ends 6.5 cm above it, the envelope 26.5 cm.
         // Crown bottom 10 cm above the body band: the body meets the trunk, the
         // envelope the crown, 0.6 m wide at the envelope's top.

@@ -380,6 +380,10 @@ enum BenchCmd {
         /// Keep each mission's flight record (flight.csv/svg, summary.json) under DIR.
         #[arg(long, value_name = "DIR")]
         keep: Option<PathBuf>,
+        /// Unmapped frontal obstacles per mission, at most: one on each of this many
+        /// longest legs (≥ 3 m) of the planned path.
+        #[arg(long, default_value_t = 2)]
+        obstacles_per_mission: usize,
     },
     /// Simulator: physics steps per second, render time per frame of both cameras.
     Sim {
@@ -530,8 +534,8 @@ fn main() -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs, only, keep } } => {
-            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs, only, keep })?;
+        Cmd::Bench { what: BenchCmd::Mission { json, missions, seed, latency_flights, jobs, only, keep, obstacles_per_mission } } => {
+            let v = bench_mission::run(&bench_mission::Options { json: json.clone(), missions, seed, latency_flights, jobs, only, keep, obstacles_per_mission })?;
             bench_mission::print_table(&v);
             if let Some(p) = json {
                 println!("wrote {}", p.display());
