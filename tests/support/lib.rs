@@ -139,6 +139,13 @@ impl Proc {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
             if let Ok(Some(s)) = self.child.try_wait() {
+                // The reader thread may not have read the last lines from the pipe yet (a busy
+                // machine): take them until it reaches the pipe's end, for at most a second
+                // (a grandchild could hold the pipe open).
+                let until = Instant::now() + Duration::from_secs(1);
+                while let Ok(l) = self.err.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                    self.err_lines.push(l);
+                }
                 return Some(s);
             }
             std::thread::sleep(Duration::from_millis(20));

@@ -78,9 +78,11 @@ fn euroc_folder_frames_on_the_bus_corrupt_one_skipped() {
         assert_eq!(g.1 - got[0].1, g.0 * PERIOD_NS);
     }
     assert!(got[0].1 > started && got[0].1 <= got[0].2, "first stamp {} not in [{started}, {}]", got[0].1, got[0].2);
-    // Real time: 5 recorded periods take ~250 ms to publish.
-    let span = got[4].2 - got[0].2;
-    assert!((200_000_000..1_000_000_000).contains(&span), "published over {span} ns");
+    // Real time: frame 5 is published 5 recorded periods (250 ms) after frame 0's stamp, so
+    // it cannot arrive sooner (receive times only add the subscriber's own delays, which a busy
+    // machine makes long: the bound is on the stamp of the first, not on its arrival).
+    let span = got[4].2 - got[0].1;
+    assert!((240_000_000..1_500_000_000).contains(&span), "frame 5 arrived {span} ns after frame 0's stamp");
     let errors: Vec<String> = cam.stderr().iter().filter(|l| l.contains("ERROR")).cloned().collect();
     assert_eq!(errors.len(), 1, "{errors:?}");
     assert!(errors[0].contains("frame 3 of") && errors[0].contains(&format!("{}.png", T0 + 3 * PERIOD_NS)), "{}", errors[0]);
