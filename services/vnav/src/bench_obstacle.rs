@@ -261,23 +261,19 @@ impl Geom {
     /// crown, which the vehicle meets before the trunk. Sampled on a 9 × 5
     /// grid over the cross-section (its edges included).
     fn in_path(&self, x: f64, alt: f64) -> Option<f64> {
-        self.within(x, alt, BODY_M.0 / 2.0, BODY_M.1 / 2.0)
+        self.within(x, alt, BODY_M.0 / 2.0, BODY_M.1 / 2.0, 4)
     }
 
     /// Distance from north `x` to the nearest part inside the controller's
     /// safety envelope flying on: the body grown by Eq. 5.11's margin each side
     /// (sampled on a 17 × 9 grid, edges included).
     fn in_envelope(&self, x: f64, alt: f64) -> Option<f64> {
-        self.within_grid(x, alt, BODY_M.0 / 2.0 + SAFETY_MARGIN_M, BODY_M.1 / 2.0 + SAFETY_MARGIN_M, 8)
+        self.within(x, alt, BODY_M.0 / 2.0 + SAFETY_MARGIN_M, BODY_M.1 / 2.0 + SAFETY_MARGIN_M, 8)
     }
 
-    /// Nearest part ahead within `hw` sideways and `hh` up or down of the camera.
-    fn within(&self, x: f64, alt: f64, hw: f64, hh: f64) -> Option<f64> {
-        self.within_grid(x, alt, hw, hh, 4)
-    }
-
-    /// [`Self::within`] on a (2n + 1) × (n + 1) grid.
-    fn within_grid(&self, x: f64, alt: f64, hw: f64, hh: f64, n: usize) -> Option<f64> {
+    /// Nearest part ahead within `hw` sideways and `hh` up or down of the camera,
+    /// sampled on a (2n + 1) × (n + 1) grid, edges included.
+    fn within(&self, x: f64, alt: f64, hw: f64, hh: f64, n: usize) -> Option<f64> {
         let (nf, hf) = (n as f64, n as f64 / 2.0);
         (0..=2 * n)
             .flat_map(|i| (0..=n).map(move |j| (-hw + hw * i as f64 / nf, alt - hh + hh * j as f64 / hf)))
