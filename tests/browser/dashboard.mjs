@@ -1,10 +1,10 @@
 // Drives the ground station's dashboard in Debian's chromium (headless), for
 // tests/system/ground.rs:
-//   node dashboard.mjs URL [--bad-map PATH] [--outside-map YAML] [--screenshot PNG] [--timeout-s N]
+//   node dashboard.mjs URL [--start] [--bad-map PATH] [--outside-map YAML] [--screenshot PNG] [--timeout-s N]
 // 1. loads the page and waits until frames of both cameras, poses and every service's
 //    health arrive (the page's DOM counters);
-// 2. waits until the vehicle is armed and airborne, clicks Abort, and waits until the page
-//    shows it landed and disarmed;
+// 2. with --start clicks Start; waits until the vehicle is armed and airborne, clicks Abort,
+//    and waits until the page shows it landed and disarmed;
 // 3. bad operator input (a corrupt map, a goal outside a map, an unreadable mission): each
 //    must be refused in the page.
 // Prints one JSON line with what it saw; exits 1 with the reason on stderr otherwise.
@@ -62,7 +62,13 @@ try {
     seen.results.push(r);
     return r;
   };
-  // 2. Abort a flying vehicle (first: a short flight on a fast machine must not end before), then watch it come down.
+  // 2. With --start: the flight waits for the operator (vnav fly --operator-start), so a short
+  //    flight cannot end before the page watches it. Then abort it in the air and watch it come down.
+  if (args.includes('--start')) {
+    const start = await submit(async () => {}, '#btn-start');
+    seen.start = start;
+    if (start.cls !== 'ok') throw new Error(`start refused: ${start.text}`);
+  }
   seen.airborne_ms = await until('the vehicle armed and above 1 m', async () =>
     (await text('#vehicle-armed')) === 'ARMED' && Number(await text('#vehicle-alt')) > 1.0);
   seen.altitude_at_abort = Number(await text('#vehicle-alt'));

@@ -39,7 +39,7 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
 
     // The vehicle side: the all-in-one setup flying the hop in lock-step, bridge on `link`.
     let mut c = cmd("vnav", &v);
-    c.env("VNAV_RUN_DIR", &out).current_dir(repo()).args(["fly", "deploy/missions/hop.toml", "--lockstep", "--out"]).arg(&out);
+    c.env("VNAV_RUN_DIR", &out).current_dir(repo()).args(["fly", "deploy/missions/hop.toml", "--lockstep", "--operator-start", "--out"]).arg(&out);
     c.args(["--mavlink-port", &mavlink.to_string(), "--link-port", &link.to_string()]);
     let mut fly = Proc::spawn(c, "vnav fly");
 
@@ -65,7 +65,7 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
     let shot = out.join("dashboard.png");
 
     let mut browser = Command::new("node");
-    browser.arg(&script).arg(&url).args(["--bad-map"]).arg(&bad).args(["--outside-map", "deploy/maps/hall.yaml", "--timeout-s", "400"]);
+    browser.arg(&script).arg(&url).args(["--start", "--bad-map"]).arg(&bad).args(["--outside-map", "deploy/maps/hall.yaml", "--timeout-s", "400"]);
     browser.arg("--screenshot").arg(&shot);
     let mut b = Proc::spawn(browser, "browser");
 
@@ -103,13 +103,18 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
 
     // Bad input: refused in the page, one log line each, nothing published.
     let results = seen["results"].as_array().unwrap();
-    assert_eq!(results.len(), 4, "{seen}");
-    for (r, needle) in results[1..].iter().zip(["corrupt.yaml", "outside the map", "does not parse"]) {
+    assert_eq!(results.len(), 5, "{seen}");
+    for (r, needle) in results[2..].iter().zip(["corrupt.yaml", "outside the map", "does not parse"]) {
         assert_eq!(r["cls"], "error", "{r}");
         assert!(r["text"].as_str().unwrap().contains(needle), "{r} should say {needle:?}");
     }
     let refused = ground.stderr().iter().filter(|l| l.contains("operator input refused")).count();
     assert_eq!(refused, 3, "one log line per refused input: {:?}", ground.stderr());
+
+    // The operator's Start: the flight waited for it (the vehicle was still on the ground).
+    assert_eq!(seen["start"]["cls"], "ok", "{seen}");
+    assert!(seen["start"]["text"].as_str().unwrap().contains(&format!("Start sent (mission {})", mission_id(&mut fly))), "{seen}");
+    assert!(fly.stderr().iter().any(|l| l.contains("waits for the operator's Start")), "vnav fly started on its own");
 
     // Abort: sent, reached the gateway over the link, and the vehicle landed and disarmed.
     assert_eq!(seen["abort"]["cls"], "ok", "{seen}");
@@ -133,4 +138,10 @@ fn the_dashboard_shows_a_flight_and_its_abort_lands_the_vehicle() {
     assert!(shot.exists(), "no screenshot");
     ground.terminate();
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The mission id `vnav fly` sent (its "mission N sent" line).
+fn mission_id(fly: &mut Proc) -> u64 {
+    let line = fly.stderr().iter().find(|l| l.contains("VO runs: mission ")).cloned().unwrap_or_default();
+    line.split("mission ").nth(1).and_then(|r| r.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no mission line: {line:?}"))
 }

@@ -149,9 +149,11 @@ impl App {
         let limits = self.limits.clone();
         let (what, mut plan) = match r {
             Request::Command { action } => {
-                let id = self.mission.lock().unwrap_or_else(|p| p.into_inner()).id;
-                let plan_seen = self.dash().plan_seen.is_some();
-                let mut c = control::command(&action, id, plan_seen)?;
+                // The mission of the path the vehicle has (whoever sent it: this dashboard or
+                // `vnav fly`), else the one this dashboard sent last.
+                let plan_seen = self.dash().plan_seen;
+                let id = plan_seen.map_or_else(|| self.mission.lock().unwrap_or_else(|p| p.into_inner()).id, |(m, _)| m);
+                let mut c = control::command(&action, id, plan_seen.is_some())?;
                 c.stamp = self.next_stamp();
                 self.link.publish_command(&c).await.map_err(|e| InputError(format!("{e:#}")))?;
                 return Ok(format!("{:?} sent (mission {id})", c.action));

@@ -76,6 +76,11 @@ use vnav_sim::{Sim, TruePose};
 
 /// The lock-step pseudo-topic answered by a MAVLink setpoint (see the module docs).
 const SETPOINT_TOPIC: &str = "mavlink/setpoint";
+/// Lock-step: how long an instant waits for a consumer that has not answered anything yet (a
+/// service still starting, which missed its first frames, or one that answers only once it
+/// has history, like the obstacle detector's reference frame) before it is not waited for
+/// until it publishes. The full `clock.timeout_s` is for consumers that were answering.
+const FIRST_ANSWER_WAIT: Duration = Duration::from_secs(1);
 
 #[derive(Parser, Debug)]
 #[command(name = "vnav-sim", about = "Quadcopter simulator: MAVLink autopilot, rendered cameras, ground truth")]
@@ -169,8 +174,20 @@ struct ConsumerState {
     heard_at: Option<Instant>,
 }
 
+/// Not waited for until it publishes again (see the `absent` handling in the run loop).
+fn set_absent(st: &mut ConsumerState, answer: &Answer) {
+    st.absent = true;
+    if matches!(answer, Answer::Setpoint) {
+        // While absent, `answered` holds the setpoint count when it was given up on.
+        st.answered = st.received;
+    } else {
+        st.received = 0;
+    }
+}
+
 struct Wait {
     seq: u64,
+    since: Instant,
     deadline: Instant,
     /// (consumer index, `received` when the frames went out).
     pending: Vec<(usize, u64)>,
@@ -568,6 +585,14 @@ fn main() -> Result<()> {
                 };
                 !answered && !st.absent
             });
+            if w.since.elapsed() >= FIRST_ANSWER_WAIT.min(timeout) {
+                let never: Vec<usize> = w.pending.iter().map(|&(i, _)| i).filter(|&i| states[i].heard_at.is_none()).collect();
+                for &i in &never {
+                    tracing::info!(seq = w.seq, topic = %consumers[i].topic, "lock-step: no answer yet (starting?); not waiting for it until it publishes");
+                    set_absent(&mut states[i], &consumers[i].answer);
+                }
+                w.pending.retain(|&(i, _)| !never.contains(&i));
+            }
             if !w.pending.is_empty() {
                 if Instant::now() < w.deadline {
                     return Ok(Flow::Continue);
@@ -590,13 +615,7 @@ fn main() -> Result<()> {
                 let late: Vec<&str> = w.pending.iter().map(|&(i, _)| consumers[i].topic.as_str()).collect();
                 tracing::warn!(seq = w.seq, "lock-step: no answer within {:.1} s from {late:?}; not waiting for them until they publish", timeout.as_secs_f64());
                 for &(i, _) in &w.pending {
-                    let st = &mut states[i];
-                    st.absent = true;
-                    if matches!(consumers[i].answer, Answer::Setpoint) {
-                        st.answered = st.received;
-                    } else {
-                        st.received = 0;
-                    }
+                    set_absent(&mut states[i], &consumers[i].answer);
                 }
             }
             wait = None;
@@ -618,7 +637,8 @@ fn main() -> Result<()> {
                 .map(|(i, _)| (i, states[i].received))
                 .collect();
             if !pending.is_empty() {
-                wait = Some(Wait { seq, deadline: Instant::now() + answer_timeout.unwrap_or(timeout), pending });
+                let since = Instant::now();
+                wait = Some(Wait { seq, since, deadline: since + answer_timeout.unwrap_or(timeout), pending });
                 break;
             }
         }

@@ -78,6 +78,7 @@ fn fly_options(lockstep: bool, out: PathBuf, i: usize) -> Result<fly::Options> {
         vehicle: Some(format!("bm{}x{i}", std::process::id())),
         setup: None,
         split: None,
+        operator_start: false,
     })
 }
 

@@ -88,6 +88,10 @@ enum Cmd {
         /// deploy/certs/make-certs.sh) instead of the link configs' runs/certs.
         #[arg(long)]
         certs: Option<PathBuf>,
+        /// Send the mission, then wait for the operator's Start (the dashboard's Start
+        /// button) instead of starting it.
+        #[arg(long)]
+        operator_start: bool,
     },
     /// Attach read-only to topics, here or across the link.
     Topic {
@@ -438,7 +442,7 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via, certs } => {
+        Cmd::Fly { mission, lockstep, truth, json, out, mavlink_port, link_port, setup, ground, netns, drone_address, link_via, certs, operator_start } => {
             // The global --vehicle / VNAV_VEHICLE names the bus domain when given.
             let vehicle = std::env::var("VNAV_VEHICLE").ok().or((v != "sim").then(|| v.to_string()));
             let split = match ground {
@@ -454,7 +458,7 @@ fn main() -> Result<()> {
                 None => None,
             };
             // One line for the operator (and the dashboard's log): what is wrong, with its context.
-            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split })
+            let s = fly::run(&fly::Options { mission, lockstep, on_truth: truth, json, out, mavlink_port, link_port, vehicle, setup, split, operator_start })
                 .unwrap_or_else(|e| {
                     eprintln!("vnav fly: error: {e:#}");
                     std::process::exit(1)

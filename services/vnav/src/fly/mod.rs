@@ -12,7 +12,8 @@
 //! obstacles), `flight.csv` (both tracks) and `summary.json` into `runs/<mission>/` (or
 //! `--out`). The exit status is 0
 //! only for a successful flight: landed within the mission's tolerance of the goal with no
-//! contact.
+//! contact. With `--operator-start` it sends the mission but waits for the operator's Start
+//! (the dashboard's button, or any `mission/command` Start) before the flight begins.
 
 pub mod flight;
 pub mod mission;
@@ -47,6 +48,9 @@ pub struct Options {
     pub setup: Option<PathBuf>,
     /// Fly with the ground PC as a second host (see [`split`]).
     pub split: Option<split::Split>,
+    /// Send the mission but leave its Start to the operator (the dashboard's Start button,
+    /// any `mission/command` Start): the vehicle waits on the ground until then.
+    pub operator_start: bool,
 }
 
 /// Waiting this long (wall) for the services to come up is a failure.
@@ -113,7 +117,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
         let (stop, root) = (services_stop.clone(), root.to_path_buf());
         std::thread::spawn(move || launch::run(&deploy, &root, None, &stop))
     };
-    let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep);
+    let flown = watch(mission, map_path.as_deref(), &vehicle, &stop, &launcher, o.lockstep, o.operator_start);
     // The landing is seen here first, on the local bus: the setup stays up a moment so the
     // bridge also gets the landed, disarmed state to a ground station watching the flight.
     if flown.is_ok() && !stop.load(Ordering::Relaxed) {
@@ -147,6 +151,8 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
 enum Phase {
     WaitReady,
     WaitPath,
+    /// `--operator-start`: the path is there, the operator's Start is awaited.
+    WaitStart,
     Flying,
 }
 
@@ -159,6 +165,7 @@ fn watch(
     stop: &AtomicBool,
     launcher: &std::thread::JoinHandle<Result<bool>>,
     lockstep: bool,
+    operator_start: bool,
 ) -> Result<(FlightLog, bool)> {
     let mut node = Node::with("fly", vehicle, None, 0)?;
     let truth = node.subscribe(&topics::SIM_TRUTH)?;
@@ -169,6 +176,8 @@ fn watch(
     let state = node.subscribe(&topics::VEHICLE_STATE)?;
     let plan_pub = node.publisher(&topics::MISSION_PLAN)?;
     let command_pub = node.publisher(&topics::MISSION_COMMAND)?;
+    // The operator's buttons (with --operator-start: the Start awaited).
+    let operator = node.subscribe(&topics::MISSION_COMMAND)?;
     // Unique enough across runs on one machine, and never 0 (= "no mission").
     let mission_id = monotonic_ns() | 1;
 
@@ -183,6 +192,7 @@ fn watch(
     let mut last_print = Instant::now();
     let mut last_connections = Instant::now();
     let mut landed_since: Option<Instant> = None;
+    let mut operator_started = false;
     let timeout = Duration::from_secs_f64(mission.timeout_s);
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -219,6 +229,9 @@ fn watch(
                 );
                 log.detection(s.stamp.stamp_ns, detail);
             }
+        }
+        while let Some(c) = operator.recv()? {
+            operator_started |= c.action == MissionAction::Start;
         }
         while let Some(c) = commands.recv()? {
             mode = c.mode;
@@ -262,7 +275,10 @@ fn watch(
                 }
             }
             Phase::WaitPath => {
-                if !log.plans.is_empty() {
+                if !log.plans.is_empty() && operator_start {
+                    eprintln!("fly: the mission waits for the operator's Start (the dashboard's Start button)");
+                    phase = Phase::WaitStart;
+                } else if !log.plans.is_empty() {
                     command_pub.publish(&MissionCommand { stamp: Stamp { seq: 1, stamp_ns: monotonic_ns() }, mission_id, action: MissionAction::Start })?;
                     eprintln!("fly: start");
                     phase = Phase::Flying;
@@ -270,6 +286,14 @@ fn watch(
                     log.flying_since_ns = Some(monotonic_ns());
                 } else if phase_since.elapsed() > PATH_TIMEOUT {
                     bail!("no path from the planner within {} s (see the planner's log line above)", PATH_TIMEOUT.as_secs());
+                }
+            }
+            Phase::WaitStart => {
+                if operator_started {
+                    eprintln!("fly: start (by the operator)");
+                    phase = Phase::Flying;
+                    phase_since = Instant::now();
+                    log.flying_since_ns = Some(monotonic_ns());
                 }
             }
             Phase::Flying => {
