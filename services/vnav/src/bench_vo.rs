@@ -305,7 +305,7 @@ impl Runner {
         let first = self.estimate.is_empty();
         // ζ from the sonar on the first frame for every configuration
         // (Eq. 3.17); later measurements only when fusing.
-        let aux = if self.fuse || first { AuxMeasurements { attitude: self.fuse.then_some(f.attitude), altitude_m: f.sonar } } else { AuxMeasurements::default() };
+        let aux = if self.fuse || first { AuxMeasurements { attitude: self.fuse.then_some(f.attitude), altitude_m: f.sonar, on_ground: false } } else { AuxMeasurements::default() };
         let cam = self.vo.camera();
         let img = GrayImage::packed(&f.pixels, cam.width as usize, cam.height as usize)?;
         let t0 = Instant::now();

@@ -108,7 +108,7 @@ pub fn run(o: &Options) -> Result<EvalResult> {
             filter.update(r.stamp_ns, r.gyro, r.accel);
             imu_i += 1;
         }
-        let aux = AuxMeasurements { attitude: (imu_i > 0).then(|| filter.euler()), altitude_m: None };
+        let aux = AuxMeasurements { attitude: (imu_i > 0).then(|| filter.euler()), altitude_m: None, on_ground: false };
         let g = GrayImage::packed(img.data_bytes()?, wd as usize, ht as usize)?;
         let t0 = Instant::now();
         let e = vo.as_mut().unwrap().process(&g, c.stamp_ns, &aux)?;

@@ -69,7 +69,8 @@
 //!   inliers while the inlier ratio stays ≥ 95 % (few RANSAC iterations).
 //!   Matches are mutual nearest neighbours and ≤ 160 of 512 bits apart.
 //! * RANSAC: MSAC score of Algorithm 2, threshold 3 px, p = 0.999,
-//!   adaptive N ≤ 2000, collinear samples rejected, ChaCha8 seeded
+//!   adaptive N ≤ 2000 and never more than a model the checks below would
+//!   accept needs (≥ 50 % inliers: N ≤ 108), collinear samples rejected, ChaCha8 seeded
 //!   (seed + frame index, so a run is reproducible), refit on inliers twice.
 //! * Velocities (u, v, w): NED displacement / Δt rotated into the body frame.
 //! * Checks (all configurable): frame mean < 8 (black), std < 4
@@ -92,7 +93,8 @@
 //! ## Beyond the seed (each switchable; `VoConfig::seed()` is the plain pipeline)
 //!
 //! * `keyframe`: match against a keyframe (world homography kept) until
-//!   overlap < 60 %, inliers < 40 or < 50 % of the first match; falls back
+//!   overlap < 60 %, inliers < 40 or < 50 % of the first match, or the scale
+//!   against it leaves 1/1.25…1.25 (a climb or a descent); falls back
 //!   to the previous frame when the keyframe match fails.
 //! * `fusion`: complementary blend towards IMU roll/pitch (0.9), yaw (0.1)
 //!   and altitude (0.3), keeping the ground point on the optical axis (the

@@ -42,6 +42,7 @@ fn main() -> Result<()> {
         tracing::info!("restart {}: resuming from the last pose {:?} (seq {seq})", node.restarts(), last.position);
     }
     let mut gray = Mat::default();
+    let mut last_reason = None;
     node.run(&[&frames, &state], None, |event, _status| {
         match event {
             Event::Input(0) => {
@@ -62,6 +63,15 @@ fn main() -> Result<()> {
                 };
                 if let Some(n) = note {
                     tracing::info!("{n}");
+                }
+                // Why frames fail, once per change of reason (a run of failures is one line).
+                if est.reason != last_reason {
+                    if let Some(r) = est.reason {
+                        tracing::info!(frame = h.seq, matches = est.quality.matches, inliers = est.quality.inliers, "VO {:?}: {r:?}", est.status);
+                    } else {
+                        tracing::info!(frame = h.seq, "VO Ok again");
+                    }
+                    last_reason = est.reason;
                 }
                 seq += 1;
                 let msg = VoPose {
@@ -96,6 +106,9 @@ fn main() -> Result<()> {
                         attitude: vnav_vo::Euler::new(a.roll, a.pitch, a.yaw),
                         altitude_sonar_m: s.altitude_sonar_m,
                         altitude_baro_m: s.altitude_baro_m,
+                        // A gateway (re)started mid-flight says "landed" until it hears the
+                        // autopilot: only a state from the link counts.
+                        landed: s.link.connected && s.landed,
                     });
                 }
             }

@@ -23,7 +23,7 @@ use crate::homography::{Mounting, VehiclePose, body_velocity, chain, optical_axi
 use crate::illumination::{Gamma, correct_illumination};
 use crate::matching::{MatchParams, match_symmetric};
 use crate::quality::{FrameCheckParams, FrameDefect, check_frame, frame_stats};
-use crate::ransac::{RansacParams, ransac_homography};
+use crate::ransac::{RansacParams, ransac_homography_for};
 use crate::tracking::{Pyramid, TrackerParams, Warp, track_points_warped};
 use crate::{GrayImage, VoError};
 
@@ -42,11 +42,18 @@ pub struct KeyframeParams {
     pub min_inlier_fraction: f64,
     /// New keyframe when inliers fall below this count.
     pub min_inliers: usize,
+    /// New keyframe when the frame's scale against the keyframe (the square root of the local
+    /// area change at the image centre) leaves [1/max_scale, max_scale]: a climb or a descent.
+    /// The overlap misses a climb (the keyframe stays wholly in view as it shrinks), and a
+    /// descent reaches the estimate checks' `max_scale_change` (1.5) before the overlap falls
+    /// to 0.4; either way every frame then failed against the old keyframe until `Lost`
+    /// (a take-off's climb through 1 m, the last 0.5 m of a landing).
+    pub max_scale: f64,
 }
 
 impl Default for KeyframeParams {
     fn default() -> Self {
-        Self { enabled: false, min_overlap: 0.6, min_inlier_fraction: 0.5, min_inliers: 40 }
+        Self { enabled: false, min_overlap: 0.6, min_inlier_fraction: 0.5, min_inliers: 40, max_scale: 1.25 }
     }
 }
 
@@ -356,6 +363,12 @@ pub struct AuxMeasurements {
     pub attitude: Option<Euler>,
     /// Altitude above ground (m, > 0), from ultrasound / baro / lidar.
     pub altitude_m: Option<f64>,
+    /// The autopilot says the vehicle is on the ground (landed). The camera then sees the
+    /// floor from its legs' height: nothing to estimate, and the vehicle does not move. The
+    /// pose is held (`Degraded`, [`DegradeReason::OnGround`]) without looking at the frame,
+    /// where working it cost 2-4 × a good frame's time for the same answer.
+    #[serde(default)]
+    pub on_ground: bool,
 }
 
 /// Status of an estimate.
@@ -381,6 +394,8 @@ pub enum DegradeReason {
     DegenerateHomography,
     PoseJump,
     NoAltitude,
+    /// [`AuxMeasurements::on_ground`].
+    OnGround,
 }
 
 /// Quality figures of an estimate.
@@ -407,6 +422,9 @@ pub struct VoEstimate {
     pub reason: Option<DegradeReason>,
     /// This frame became the new reference (keyframe or initialisation).
     pub new_reference: bool,
+    /// Tracking (`tracking.enabled`) lost this frame and detection with matching against
+    /// the keyframe found it instead.
+    pub tracking_fell_back: bool,
 }
 
 /// A reference frame: its features and its world-to-frame homography.
@@ -573,6 +591,7 @@ impl VisualOdometry {
             status: if lost { VoStatus::Lost } else { VoStatus::Degraded },
             reason: Some(reason),
             new_reference: false,
+            tracking_fell_back: false,
         }
     }
 
@@ -631,6 +650,9 @@ impl VisualOdometry {
         self.frame_index += 1;
         let mut quality = Quality::default();
 
+        if aux.on_ground && self.pose.is_some() {
+            return Ok(self.hold(stamp_ns, DegradeReason::OnGround, quality));
+        }
         // Frame checks (black / textureless / blurred).
         if let Some(d) = check_frame(&frame_stats(frame), &self.config.frame_checks) {
             return Ok(self.hold(stamp_ns, DegradeReason::Frame(d), quality));
@@ -714,6 +736,7 @@ impl VisualOdometry {
                 status: VoStatus::Ok,
                 reason: None,
                 new_reference: true,
+                tracking_fell_back: false,
             }));
         }
 
@@ -856,7 +879,8 @@ impl VisualOdometry {
                 || tracking_fell_back
                 || fit.inliers < kf.min_inliers
                 || (fit.inliers as f64) < kf.min_inlier_fraction * first as f64
-                || overlap < kf.min_overlap;
+                || overlap < kf.min_overlap
+                || self.centre_area_scale(&fit.h).is_none_or(|a| !(1.0 / (kf.max_scale * kf.max_scale)..=kf.max_scale * kf.max_scale).contains(&a));
             if refresh && cur_features.is_none() && tracking && self.config.tracking.keyframe_template {
                 // Tracked frame: its detection is the keyframe's only extra work, done now or
                 // (`defer`) after the estimate has gone out.
@@ -872,6 +896,13 @@ impl VisualOdometry {
                 };
                 self.set_keyframe(features, h_world);
                 new_reference = true;
+                if tracking_fell_back {
+                    // The motion prediction came from the frames tracking lost, and only a
+                    // tracked frame renews it: kept, it would put every next guess where the
+                    // tracks are not, and every frame would fall back again (at 3-4 × the
+                    // time of a tracked frame, for the rest of the flight).
+                    self.step_motion = Matrix3::identity();
+                }
             } else if let Some(f) = cur_features.take() {
                 self.previous = Some(Reference { features: f, h_world, first_inliers: None, tracks: Vec::new(), h_last: Matrix3::identity() });
             }
@@ -896,6 +927,7 @@ impl VisualOdometry {
             status: VoStatus::Ok,
             reason: None,
             new_reference,
+            tracking_fell_back,
         }))
     }
 
@@ -921,6 +953,13 @@ impl VisualOdometry {
         inside as f64 / (n * n) as f64
     }
 
+    /// The fewest inliers of `n` correspondences [`Self::check_fit`] accepts: RANSAC need not
+    /// look for models with fewer ([`ransac_homography_for`]).
+    fn useful_inliers(&self, n: usize) -> usize {
+        let c = &self.config.checks;
+        c.min_inliers.max((c.min_inlier_ratio * n as f64).ceil() as usize)
+    }
+
     fn check_fit(&self, h: &Matrix3<f64>, n: usize, inliers: usize, rms: f64) -> Result<(), DegradeReason> {
         let c = &self.config.checks;
         if inliers < c.min_inliers || (inliers as f64) < c.min_inlier_ratio * n as f64 {
@@ -931,14 +970,20 @@ impl VisualOdometry {
         }
         // Degenerate homography: local area scale at the image centre must
         // be a plausible change of altitude / tilt, not a fold or collapse.
-        let (cx, cy) = (self.camera.cx, self.camera.cy);
-        let w = h[(2, 0)] * cx + h[(2, 1)] * cy + h[(2, 2)];
-        let det = h.determinant() / w.powi(3);
         let s2 = c.max_scale_change * c.max_scale_change;
-        if !(det.is_finite() && det > 1.0 / s2 && det < s2) {
+        if !self.centre_area_scale(h).is_some_and(|det| det > 1.0 / s2 && det < s2) {
             return Err(DegradeReason::DegenerateHomography);
         }
         Ok(())
+    }
+
+    /// The local area scale of `h` at the image centre (the Jacobian's determinant), `None`
+    /// when it is not finite.
+    fn centre_area_scale(&self, h: &Matrix3<f64>) -> Option<f64> {
+        let (cx, cy) = (self.camera.cx, self.camera.cy);
+        let w = h[(2, 0)] * cx + h[(2, 1)] * cy + h[(2, 2)];
+        let det = h.determinant() / w.powi(3);
+        det.is_finite().then_some(det)
     }
 
     fn fit_matched(&self, reference: &Reference, cur: &Features, quality: &mut Quality) -> Result<StepFit, DegradeReason> {
@@ -954,7 +999,7 @@ impl VisualOdometry {
         let to = pts(&cur.keypoints, m.iter().map(|x| x.train));
         let mut rp = self.config.ransac;
         rp.seed = rp.seed.wrapping_add(self.frame_index);
-        let r = ransac_homography(&from, &to, &rp).map_err(|_| DegradeReason::TooFewInliers)?;
+        let r = ransac_homography_for(&from, &to, &rp, self.useful_inliers(m.len())).map_err(|_| DegradeReason::TooFewInliers)?;
         quality.inliers = r.inlier_count as u32;
         quality.reprojection_error_px = r.rms_error_px;
         self.check_fit(&r.h, m.len(), r.inlier_count, r.rms_error_px)?;
@@ -998,7 +1043,7 @@ impl VisualOdometry {
         let to: Vec<Point2<f64>> = kept.iter().map(|t| Point2::new(t.1.x as f64, t.1.y as f64)).collect();
         let mut rp = self.config.ransac;
         rp.seed = rp.seed.wrapping_add(self.frame_index);
-        let r = ransac_homography(&from, &to, &rp).map_err(|_| DegradeReason::TooFewInliers)?;
+        let r = ransac_homography_for(&from, &to, &rp, self.useful_inliers(n)).map_err(|_| DegradeReason::TooFewInliers)?;
         quality.inliers = r.inlier_count as u32;
         quality.reprojection_error_px = r.rms_error_px;
         self.check_fit(&r.h, n, r.inlier_count, r.rms_error_px)?;

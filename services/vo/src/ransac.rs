@@ -120,6 +120,22 @@ pub fn ransac_homography(
     to: &[Point2<f64>],
     params: &RansacParams,
 ) -> Result<RansacResult, VoError> {
+    ransac_homography_for(from, to, params, 0)
+}
+
+/// [`ransac_homography`] for a caller that rejects any model with fewer than `useful_inliers`
+/// inliers (the estimate checks: at least `min_inliers`, at least `min_inlier_ratio` of the
+/// matches). If such a model exists, its inlier ratio is at least w = useful/n, and
+/// N(w) = log(1−p)/log(1−w⁴) draws find an all-inlier sample of it with confidence p; so the
+/// iteration count never exceeds N(w), whatever the best model so far. Without this a frame
+/// the checks reject anyway (few, mostly wrong tracks: take-off, landing, a blur) ran the
+/// full `max_iterations` (2000) and cost 3-4 × a good frame.
+pub fn ransac_homography_for(
+    from: &[Point2<f64>],
+    to: &[Point2<f64>],
+    params: &RansacParams,
+    useful_inliers: usize,
+) -> Result<RansacResult, VoError> {
     let n = from.len();
     if to.len() != n {
         return Err(VoError::InvalidInput("correspondence lists differ in length".into()));
@@ -131,7 +147,9 @@ pub fn ransac_homography(
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let mut best: Option<(f64, usize, Matrix3<f64>)> = None;
     let mut inl = vec![false; n];
-    let mut needed = params.max_iterations;
+    let w_useful = useful_inliers.min(n) as f64 / n.max(1) as f64;
+    let cap = adaptive_iterations(w_useful, params.confidence, params.max_iterations);
+    let mut needed = cap;
     let mut it = 0;
     let mut degenerate_draws = 0usize;
     while it < needed && degenerate_draws < 10 * params.max_iterations {
@@ -156,7 +174,7 @@ pub fn ransac_homography(
         let Some((sc, cnt)) = score(&h, from, to, eps2, &mut inl) else { continue };
         if best.as_ref().is_none_or(|b| sc < b.0) {
             best = Some((sc, cnt, h));
-            needed = adaptive_iterations(cnt as f64 / n as f64, params.confidence, params.max_iterations);
+            needed = adaptive_iterations(cnt as f64 / n as f64, params.confidence, params.max_iterations).min(cap);
         }
     }
     let (_, cnt, mut h) = best.ok_or(VoError::Degenerate("no non-degenerate sample"))?;
@@ -215,6 +233,37 @@ mod tests {
         // w = 0.5, p = 0.99: log(0.01)/log(1-1/16) = 71.35 -> 72.
         assert_eq!(adaptive_iterations(0.5, 0.99, 10_000), 72);
         assert_eq!(adaptive_iterations(1.0, 0.99, 10_000), 1);
+    }
+
+    /// Correspondences: `inliers` of 200 on `h`, the rest random.
+    fn mixed(h: &Matrix3<f64>, inliers: usize, seed: u64) -> (Vec<Point2<f64>>, Vec<Point2<f64>>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..200)
+            .map(|k| {
+                let p = Point2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0));
+                let q = if k < inliers { transfer(h, &p).unwrap() } else { Point2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0)) };
+                (p, q)
+            })
+            .unzip()
+    }
+
+    #[test]
+    fn a_bound_on_useful_models_caps_the_iterations_and_still_finds_one() {
+        let h = Matrix3::new(1.02, 0.05, 12.0, -0.04, 0.98, -7.0, 2e-5, 1e-5, 1.0);
+        let p = RansacParams::default();
+        // 25 % inliers: no model reaches the 50 % the checks ask for. Unbounded, the best
+        // model's w = 0.25 asks for N(0.25) = 1765 draws; bounded, N(0.5) = 108 at p = 0.999.
+        let (f, t) = mixed(&h, 50, 3);
+        assert_eq!(ransac_homography(&f, &t, &p).unwrap().iterations, adaptive_iterations(0.25, 0.999, 2000));
+        assert_eq!(adaptive_iterations(0.25, 0.999, 2000), 1765);
+        let r = ransac_homography_for(&f, &t, &p, 100).unwrap();
+        assert_eq!(r.iterations, adaptive_iterations(0.5, 0.999, 2000));
+        assert_eq!(r.iterations, 108);
+        // 60 % inliers: the useful model is still found, with all its inliers.
+        let (f, t) = mixed(&h, 120, 4);
+        let r = ransac_homography_for(&f, &t, &p, 100).unwrap();
+        assert!((120..=123).contains(&r.inlier_count), "{}", r.inlier_count);
+        assert!(r.iterations <= 108);
     }
 
     #[test]

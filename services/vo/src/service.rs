@@ -116,6 +116,8 @@ pub struct StateSample {
     pub attitude: Euler,
     pub altitude_sonar_m: Option<f64>,
     pub altitude_baro_m: Option<f64>,
+    /// The autopilot's landed state ([`crate::AuxMeasurements::on_ground`]).
+    pub landed: bool,
 }
 
 impl VoService {
@@ -148,6 +150,7 @@ impl VoService {
             AltitudeSource::Baro => valid(s.altitude_baro_m),
             AltitudeSource::Auto => sonar.or(valid(s.altitude_baro_m)),
         };
+        self.aux.on_ground = s.landed;
         self.aux.attitude = if self.fuse && a.roll.is_finite() && a.pitch.is_finite() && a.yaw.is_finite() { Some(a) } else { None };
     }
 
@@ -235,14 +238,14 @@ mod tests {
         let cam = CameraModel::from_hfov(64, 48, 1.0).unwrap();
         let mut s = VoService::new(VoConfig::fused(), cam.clone(), AltitudeSource::Auto).unwrap();
         let att = Euler::new(0.1, -0.2, 0.3);
-        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(2.5) });
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(2.5), landed: false });
         assert_eq!(s.aux().altitude_m, Some(2.5));
         assert_eq!(s.aux().attitude, Some(att));
-        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(1.2), altitude_baro_m: Some(2.5) });
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(1.2), altitude_baro_m: Some(2.5), landed: false });
         // The sonar's range along the tilted body z, projected on the vertical.
         assert!((s.aux().altitude_m.unwrap() - 1.2 * 0.1f64.cos() * 0.2f64.cos()).abs() < 1e-12);
         let mut s = VoService::new(VoConfig::seed(), cam, AltitudeSource::Sonar).unwrap();
-        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(-1.0), altitude_baro_m: Some(2.5) });
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(-1.0), altitude_baro_m: Some(2.5), landed: false });
         assert_eq!(s.aux().altitude_m, None, "invalid sonar, baro not selected");
         assert_eq!(s.aux().attitude, None, "the seed pipeline does not fuse");
     }
@@ -253,9 +256,9 @@ mod tests {
         let mut s = VoService::new(VoConfig::seed(), cam, AltitudeSource::Auto).unwrap().with_min_altitude(0.3);
         let att = Euler::default();
         // On the ground: sonar below its range, barometer noise of a few cm.
-        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(0.04) });
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: None, altitude_baro_m: Some(0.04), landed: false });
         assert_eq!(s.aux().altitude_m, None);
-        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(0.45), altitude_baro_m: Some(0.5) });
+        s.on_state(&StateSample { attitude: att, altitude_sonar_m: Some(0.45), altitude_baro_m: Some(0.5), landed: false });
         assert_eq!(s.aux().altitude_m, Some(0.45));
     }
 
@@ -289,7 +292,7 @@ mod tests {
         let img = GrayImage::packed(&px, w, h).unwrap();
         // The calibration is 640×480: the first frame rebuilds the estimator, the resume stays.
         let cam = CameraModel { width: 640, height: 480, fx: 600.0, fy: 600.0, cx: 319.5, cy: 239.5, distortion: vec![] };
-        let level = StateSample { attitude: Euler::default(), altitude_sonar_m: Some(1.5), altitude_baro_m: None };
+        let level = StateSample { attitude: Euler::default(), altitude_sonar_m: Some(1.5), altitude_baro_m: None, landed: false };
         let first = |resume: bool| {
             let mut s = VoService::new(VoConfig::seed(), cam.clone(), AltitudeSource::Auto).unwrap();
             s.on_state(&level);

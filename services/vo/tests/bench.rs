@@ -42,7 +42,7 @@ fn bench_configs() {
             let (mut sq, mut fin, mut bad, mut refs) = (0.0, 0.0, 0, 0);
             for (i, f) in frames.iter().enumerate() {
                 let (p, e) = truth(i, n);
-                let aux = if fused { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) } } else { AuxMeasurements::default() };
+                let aux = if fused { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z), on_ground: false } } else { AuxMeasurements::default() };
                 let img = GrayImage::packed(f, w as usize, h as usize).unwrap();
                 let t0 = Instant::now();
                 let est = vo.process(&img, i as u64 * 33_333_333, &aux).unwrap();

@@ -41,7 +41,7 @@ fn run(cfg: VoConfig, scene: &Scene, n: usize, fused: bool) -> (f64, f64, f64) {
         let data = frame(scene, i, n);
         let img = GrayImage::packed(&data, W as usize, H as usize).unwrap();
         let (p, e) = truth(i, n);
-        let aux = if fused { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) } } else { AuxMeasurements::default() };
+        let aux = if fused { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z), on_ground: false } } else { AuxMeasurements::default() };
         let est = vo.process(&img, i as u64 * 33_333_333, &aux).unwrap();
         assert_eq!(est.status, VoStatus::Ok, "frame {i}: {est:?}");
         let err = (Vector3::from(est.position_ned) - p).norm();
@@ -176,7 +176,7 @@ fn fusion_corrects_a_wrong_initial_altitude() {
         for i in 0..n {
             let data = frame(&scene, i, n);
             let (p, e) = truth(i, n);
-            let aux = if fused && i > 0 { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) } } else { AuxMeasurements::default() };
+            let aux = if fused && i > 0 { AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z), on_ground: false } } else { AuxMeasurements::default() };
             let est = vo.process(&GrayImage::packed(&data, W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &aux).unwrap();
             assert_eq!(est.status, VoStatus::Ok, "frame {i}");
             err = (Vector3::from(est.position_ned) - p).norm();
@@ -240,7 +240,7 @@ fn deferred_keyframes_give_the_same_estimates() {
         let data = frame(&scene, i, n);
         let img = GrayImage::packed(&data, W as usize, H as usize).unwrap();
         let (p, e) = truth(i, n);
-        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z) };
+        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z), on_ground: false };
         let a = plain.process(&img, i as u64 * 33_333_333, &aux).unwrap();
         let b = deferring.process_deferring(&img, i as u64 * 33_333_333, &aux).unwrap();
         assert_eq!(a, b, "frame {i}");
@@ -251,4 +251,102 @@ fn deferred_keyframes_give_the_same_estimates() {
         }
     }
     assert!(finished > 0, "the flight made no keyframe after the first: the test does not test deferral");
+}
+
+/// A vertical flight at `rate` m/s, 30 frames/s, between `from` and `to` metres (a take-off's
+/// climb, a landing's descent), on fast_fused with the IMU and altitude sensor: every frame's
+/// status and the largest position error.
+fn vertical(cfg: VoConfig, scene: &Scene, from: f64, to: f64, rate: f64) -> (Vec<VoStatus>, f64) {
+    let n = ((to - from).abs() / rate * 30.0) as usize + 1;
+    let z = |i: usize| from + (to - from) * i as f64 / (n - 1) as f64;
+    let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(from), ..cfg }, camera()).unwrap();
+    let (mut statuses, mut worst) = (Vec::new(), 0.0f64);
+    for i in 0..n {
+        let p = Vector3::new(0.2 * i as f64 / n as f64, 0.0, -z(i));
+        let e = Euler::new(0.0, 0.0, 0.0);
+        let hw = world_to_frame_homography(&camera().k(), &Mounting::default(), &VehiclePose::from_euler(p, &e));
+        let data = bytes(&scene.render(&hw, W, H));
+        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(z(i)), on_ground: false };
+        let est = vo.process(&GrayImage::packed(&data, W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &aux).unwrap();
+        statuses.push(est.status);
+        if est.status == VoStatus::Ok {
+            worst = worst.max((Vector3::from(est.position_ned) - p).norm());
+        }
+    }
+    (statuses, worst)
+}
+
+#[test]
+fn a_climb_and_a_descent_renew_the_keyframe_instead_of_failing_against_it() {
+    let scene = Scene::new("gravel.png", 0.003);
+    for (name, from, to) in [("climb", 0.3, 1.5), ("descent", 1.5, 0.3)] {
+        let (st, worst) = vertical(VoConfig::fast_fused(), &scene, from, to, 1.0);
+        let bad = st.iter().filter(|s| **s != VoStatus::Ok).count();
+        eprintln!("{name}: {} frames, {bad} not Ok, worst error {worst:.3} m", st.len());
+        assert_eq!(bad, 0, "{name}: {st:?}");
+        assert!(worst < 0.05, "{name}: worst error {worst}");
+    }
+    // The scale rule is what keeps the climb: the keyframe stays wholly in view as it shrinks,
+    // so the overlap rule never renews it, and the frames fail against it.
+    let mut without = VoConfig::fast_fused();
+    without.keyframe.max_scale = f64::INFINITY;
+    let (st, _) = vertical(without, &scene, 0.3, 1.5, 1.0);
+    let bad = st.iter().filter(|s| **s != VoStatus::Ok).count();
+    eprintln!("climb without the scale rule: {bad} of {} frames not Ok", st.len());
+    assert!(bad > 0, "the climb without the scale rule: {st:?}");
+}
+
+#[test]
+fn on_the_ground_the_pose_is_held_without_looking_at_the_frame() {
+    let scene = Scene::new("gravel.png", 0.006);
+    let n = 12;
+    let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.0), ..VoConfig::fast_fused() }, camera()).unwrap();
+    let mut held = None;
+    for i in 0..n {
+        let (p, e) = truth(i, n);
+        let on_ground = (4..8).contains(&i);
+        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(-p.z), on_ground };
+        let est = vo.process(&GrayImage::packed(&frame(&scene, i, n), W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &aux).unwrap();
+        if i == 3 {
+            held = Some(est.position_ned);
+        }
+        if on_ground {
+            assert_eq!((est.status, est.reason), (VoStatus::Degraded, Some(vnav_vo::DegradeReason::OnGround)), "frame {i}");
+            assert_eq!(est.position_ned, held.unwrap());
+            assert_eq!(est.velocity_body, [0.0; 3]);
+        } else {
+            // Airborne again: matched against the last keyframe, no jump.
+            assert_eq!(est.status, VoStatus::Ok, "frame {i}: {est:?}");
+            assert!((Vector3::from(est.position_ned) - p).norm() < 0.05, "frame {i}");
+        }
+    }
+}
+
+#[test]
+fn after_tracking_falls_back_the_next_frames_are_tracked_again() {
+    // Level flight at 2 m: east 12 px a frame, then a jump of 60 px (frames lost on the way)
+    // and west from there. Tracking cannot follow the jump; matching against the keyframe
+    // can. The frames after it must be tracked again, not matched every frame from then on.
+    let scene = Scene::new("gravel.png", 0.006);
+    let px = 2.0 / camera().k()[(0, 0)];
+    let east = |i: usize| -> f64 {
+        let i = i as f64;
+        if i <= 6.0 { 12.0 * i } else { 12.0 * 6.0 + 60.0 - 12.0 * (i - 7.0) }
+    };
+    let mut vo = VisualOdometry::new(VoConfig { initial_altitude_m: Some(2.0), ..VoConfig::fast_fused() }, camera()).unwrap();
+    let mut fell_back = Vec::new();
+    for i in 0..16 {
+        let p = Vector3::new(0.0, east(i) * px, -2.0);
+        let e = Euler::new(0.0, 0.0, 0.0);
+        let hw = world_to_frame_homography(&camera().k(), &Mounting::default(), &VehiclePose::from_euler(p, &e));
+        let data = bytes(&scene.render(&hw, W, H));
+        let aux = AuxMeasurements { attitude: Some(e), altitude_m: Some(2.0), on_ground: false };
+        let est = vo.process(&GrayImage::packed(&data, W as usize, H as usize).unwrap(), i as u64 * 33_333_333, &aux).unwrap();
+        assert_eq!(est.status, VoStatus::Ok, "frame {i}: {est:?}");
+        assert!((Vector3::from(est.position_ned) - p).norm() < 0.03, "frame {i}: {:?} vs {p}", est.position_ned);
+        fell_back.push(est.tracking_fell_back);
+    }
+    eprintln!("fell back: {fell_back:?}");
+    assert!(fell_back[7], "the jump was tracked? {fell_back:?}");
+    assert!(fell_back[9..].iter().all(|f| !f), "tracking did not resume after the fall back: {fell_back:?}");
 }

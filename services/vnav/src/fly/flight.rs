@@ -133,17 +133,22 @@ impl FlightLog {
         }
     }
     /// The latencies exposure → setpoint on the wire of the flight, from the gateway's tap
-    /// (`exposure_ns,wire_ns` rows, CLOCK_MONOTONIC): the rows sent while flying.
+    /// (`exposure_ns,wire_ns` rows, CLOCK_MONOTONIC): the rows sent while flying whose stamp
+    /// is a camera instant (a `sim/truth` stamp, which every frame of that instant carries).
+    /// A command the controller stepped on its clock (no fresh pose: hovering on the altitude
+    /// sensor) carries the time of the step instead; it came from no frame, and its ~0.2 ms
+    /// would only pull the figure down.
     pub fn latencies_from_tap(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
         use anyhow::Context;
         let text = std::fs::read_to_string(path).with_context(|| format!("reading the gateway's latency log {}", path.display()))?;
         let (from, until) = (self.flying_since_ns.unwrap_or(0), self.flying_until_ns.unwrap_or(u64::MAX));
+        let instants: std::collections::HashSet<u64> = self.truth.iter().map(|t| t.t_ns).collect();
         for (i, line) in text.lines().enumerate() {
             let mut f = line.split(',').map(str::parse::<u64>);
             let (Some(Ok(exposure)), Some(Ok(wire)), None) = (f.next(), f.next(), f.next()) else {
                 anyhow::bail!("{}:{}: not `exposure_ns,wire_ns`: {line:?}", path.display(), i + 1);
             };
-            if (from..=until).contains(&wire) && exposure <= wire {
+            if (from..=until).contains(&wire) && exposure <= wire && instants.contains(&exposure) {
                 self.latencies_ms.push((wire - exposure) as f64 * 1e-6);
             }
         }
@@ -414,6 +419,36 @@ mod tests {
         assert_eq!((sm.obstacles_near, sm.obstacles_hit), (1, 1));
         assert!(!log.summary([0.0, 0.0], 0.5, 0.3, &[], true).success);
         assert!(!log.summary([10.0, 0.0], 0.5, 0.3, &[], false).success, "not landed");
+    }
+}
+
+#[cfg(test)]
+mod latency_tests {
+    use super::*;
+
+    #[test]
+    fn the_tap_counts_setpoints_of_camera_instants_while_flying() {
+        let mut log = FlightLog::default();
+        for t in [1_000_000_000u64, 1_033_000_000, 1_066_000_000] {
+            log.truth(t, [0.0; 3]);
+        }
+        log.flying_since_ns = Some(1_010_000_000);
+        log.flying_until_ns = Some(1_100_000_000);
+        let path = std::env::temp_dir().join(format!("vnav-tap-{}.csv", std::process::id()));
+        let rows = [
+            "1000000000,1005000000", // before the start: not counted
+            "1033000000,1050000000", // 17 ms
+            "1051000000,1051200000", // a clock-stepped command (no camera instant): not counted
+            "1066000000,1090000000", // 24 ms
+            "1066000000,1200000000", // after the vehicle was down: not counted
+        ];
+        std::fs::write(&path, rows.join("\n")).unwrap();
+        log.latencies_from_tap(&path).unwrap();
+        assert_eq!(log.latencies_ms.len(), 2, "{:?}", log.latencies_ms);
+        assert!((log.latencies_ms[0] - 17.0).abs() < 1e-9 && (log.latencies_ms[1] - 24.0).abs() < 1e-9);
+        std::fs::write(&path, "12,not a number\n").unwrap();
+        assert!(log.latencies_from_tap(&path).is_err());
+        let _ = std::fs::remove_file(&path);
     }
 }
 
