@@ -4,7 +4,8 @@
 //!   flown in real time, `--latency-flights` times: camera exposure (the frame's stamp, the
 //!   exposure's mid-point) → the setpoint computed from that frame written to the MAVLink
 //!   socket, as the gateway's tap logs it ([`crate::fly::flight::FlightLog::latencies_from_tap`]),
-//!   over every command of the flights.
+//!   over every command of the flights computed from a frame (not the controller's clock-stepped
+//!   hover commands while it has no fresh pose).
 //! - **Missions**: `--missions N` lock-step hall missions (`deploy/missions/hall.toml`'s
 //!   map and world) flown on VO alone, `--jobs` at a time. Each has a goal drawn from the
 //!   map's free cells at least 6 m from the take-off point, and up to
