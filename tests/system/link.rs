@@ -214,3 +214,62 @@ fn monitors_attach_locally_and_across_the_link() {
     assert!(seen.iter().any(|l| l.starts_with("health/bridge")), "{seen:?}");
     drop(bridge);
 }
+
+#[test]
+fn an_export_over_two_paths_arrives_twice_on_the_link_and_once_on_the_bus() {
+    let v = unique_vehicle("paths");
+    let port = 27000 + (std::process::id() % 1000) as u16;
+    let drone = write_config(&format!("paths-drone{port}.toml"), &format!("[link]\nmode = \"peer\"\nlisten = [\"tcp/127.0.0.1:{port}\"]\nimport = [\"vo/pose\"]\n"));
+    let ground = write_config(
+        &format!("paths-ground{port}.toml"),
+        &format!("[link]\nmode = \"peer\"\nconnect = [\"tcp/127.0.0.1:{port}\"]\n[[link.export]]\ntopic = \"vo/pose\"\npaths = 2\n"),
+    );
+    // Two hosts on one machine: each bridge on its own iceoryx2 domain (VNAV_HOST).
+    let host = |bin: &str, h: &str| {
+        let mut c = cmd(bin, &v);
+        c.env("VNAV_HOST", h);
+        c
+    };
+    let mut c = host("vnav-bridge", "drone");
+    c.args(["--config"]).arg(&drone);
+    let mut bridge_drone = Proc::spawn(c, "bridge-drone");
+    let mut c = host("vnav-bridge", "ground");
+    c.args(["--config"]).arg(&ground);
+    let mut bridge_ground = Proc::spawn(c, "bridge-ground");
+    // On the link itself (a client of the drone's bridge): every pose comes twice.
+    let link = vnav_link_client(port);
+    let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
+    let _raw = link
+        .declare_subscriber(format!("vnav/{v}/vo/pose"))
+        .callback(move |s| {
+            let _ = tx.send(s.payload().to_bytes().into_owned());
+        })
+        .wait()
+        .unwrap();
+    let mut c = host("vnav-testpeer", "drone");
+    c.args(["sub-pose", "0"]);
+    let sub = Proc::spawn(c, "drone-sub");
+    sub.expect_ready();
+    let mut c = host("vnav-testpeer", "ground");
+    c.args(["pub-pose", "0", "30"]);
+    let _publ = Proc::spawn(c, "ground-pub");
+
+    let first = sub.wait_for(Duration::from_secs(20), |l| l.starts_with("pose "));
+    assert!(first.is_some(), "no pose crossed the link; drone: {:?} ground: {:?}", bridge_drone.stderr(), bridge_ground.stderr());
+    let mut seqs: Vec<u64> = vec![first.unwrap().0.split_whitespace().nth(1).unwrap().parse().unwrap()];
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(3) {
+        if let Some(l) = sub.line(Duration::from_millis(200)) {
+            seqs.push(l.split_whitespace().nth(1).unwrap().parse().unwrap());
+        }
+    }
+    assert!(seqs.len() >= 60, "only {} poses in 3 s at 30 Hz", seqs.len());
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "a pose was delivered twice or out of order on the drone's bus: {seqs:?}");
+    let mut copies = std::collections::HashMap::<Vec<u8>, usize>::new();
+    while let Ok(b) = rx.try_recv() {
+        *copies.entry(b).or_default() += 1;
+    }
+    let twice = copies.values().filter(|&&n| n == 2).count();
+    assert!(twice * 2 >= copies.len(), "{twice} of {} poses came over both paths", copies.len());
+    assert!(copies.values().all(|&n| n <= 2), "more copies than paths");
+}

@@ -21,12 +21,14 @@ use zenoh::Wait;
 
 use crate::compress;
 use crate::config::{Export, LinkConfig, matches};
+use crate::paths::Duplicates;
 use crate::qos::Qos;
 
 /// Runs the bridge of `node` until SIGINT/SIGTERM.
 pub fn run(node: &mut Node, vehicle: &str, cfg: &LinkConfig) -> Result<()> {
-    let session = zenoh::open(cfg.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
-    tracing::info!(zid = %session.zid(), listen = ?cfg.listen, connect = ?cfg.connect, "zenoh session open");
+    let sessions = open_sessions(cfg)?;
+    let session = sessions[0].clone();
+    tracing::info!(zid = %session.zid(), listen = ?cfg.listen, connect = ?cfg.connect, paths = sessions.len(), "zenoh session open");
     let stop = Arc::new(AtomicBool::new(false));
     let importer = if cfg.import.is_empty() {
         None
@@ -40,7 +42,7 @@ pub fn run(node: &mut Node, vehicle: &str, cfg: &LinkConfig) -> Result<()> {
         let station = session.zid().to_string();
         std::thread::spawn(move || crate::ground_link::run(s, &name, &v, &station, &g, st))
     });
-    let result = export_loop(node, &session, vehicle, &cfg.export);
+    let result = export_loop(node, &sessions, vehicle, &cfg.export);
     stop.store(true, Ordering::Relaxed);
     if let Some(h) = ground_link {
         match h.join() {
@@ -54,8 +56,21 @@ pub fn run(node: &mut Node, vehicle: &str, cfg: &LinkConfig) -> Result<()> {
             Err(_) => anyhow::bail!("import thread panicked"),
         }
     }
-    let _ = session.close().wait();
+    for s in sessions {
+        let _ = s.close().wait();
+    }
     result
+}
+
+/// The bridge's zenoh sessions: the first with the config as written, then one more per
+/// extra path an export asks for (`Export::paths`), each its own connection to the peers.
+pub fn open_sessions(cfg: &LinkConfig) -> Result<Vec<zenoh::Session>> {
+    let mut sessions = vec![zenoh::open(cfg.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?];
+    for p in 1..cfg.paths() {
+        let s = zenoh::open(cfg.extra_path_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh for path {}: {e}", p + 1))?;
+        sessions.push(s);
+    }
+    Ok(sessions)
 }
 
 /// The local topics an export list names now (patterns expand to what exists).
@@ -80,11 +95,67 @@ fn resolve_exports(namespace: &str, exports: &[Export]) -> Result<Vec<(Export, T
 struct Outlet {
     export: Export,
     spec: TopicSpec,
-    publisher: zenoh::pubsub::Publisher<'static>,
+    paths: Paths,
     last_sent: Option<Instant>,
 }
 
-fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports: &[Export]) -> Result<()> {
+/// One export's publishers, one per path ([`Export::paths`]). With one path a put goes
+/// straight to zenoh. With more, each path has its own sender thread behind a short queue:
+/// a put with congestion-block waits while its connection is stalled, and one stalled
+/// path must not hold the copy for the others.
+pub enum Paths {
+    One(zenoh::pubsub::Publisher<'static>),
+    Many(Vec<mpsc::SyncSender<Vec<u8>>>),
+}
+
+/// Messages queued per path before that path drops (about 1 s of commands at 30 Hz).
+const PATH_QUEUE: usize = 32;
+
+impl Paths {
+    /// The publishers of `export` (topic `spec`) on the first `export.paths` of `sessions`.
+    pub fn declare(sessions: &[zenoh::Session], vehicle: &str, spec: &TopicSpec, export: &Export) -> Result<Paths> {
+        let n = (export.paths.max(1) as usize).min(sessions.len());
+        let qos = export.qos(spec.class);
+        if n == 1 {
+            return Ok(Paths::One(declare_publisher(&sessions[0], vehicle, spec, qos)?));
+        }
+        let mut senders = Vec::new();
+        for (i, session) in sessions[..n].iter().enumerate() {
+            let publisher = declare_publisher(session, vehicle, spec, qos)?;
+            let (tx, rx) = mpsc::sync_channel::<Vec<u8>>(PATH_QUEUE);
+            let topic = spec.name.to_string();
+            std::thread::Builder::new().name(format!("path{}-{}", i + 1, spec.name)).spawn(move || {
+                let mut limiter = LogLimiter::new(Duration::from_secs(5));
+                for payload in rx {
+                    if let Err(e) = publisher.put(payload).wait()
+                        && limiter.allow().is_some()
+                    {
+                        tracing::warn!(topic, path = i + 1, "not sent on this path: {e}");
+                    }
+                }
+            })?;
+            senders.push(tx);
+        }
+        Ok(Paths::Many(senders))
+    }
+
+    /// Puts `payload` on every path; an error only when no path took it.
+    pub fn put(&self, payload: Vec<u8>) -> Result<()> {
+        match self {
+            Paths::One(p) => p.put(payload).wait().map_err(|e| anyhow::anyhow!("zenoh put: {e}")),
+            Paths::Many(senders) => {
+                // A full queue is a stalled path: this copy goes by the others.
+                let taken = senders.iter().filter(|tx| tx.try_send(payload.clone()).is_ok()).count();
+                if taken == 0 {
+                    anyhow::bail!("every path of the link is stalled ({} queued on each)", PATH_QUEUE);
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+fn export_loop(node: &mut Node, sessions: &[zenoh::Session], vehicle: &str, exports: &[Export]) -> Result<()> {
     loop {
         let namespace = node.bus().namespace().to_string();
         let resolved = resolve_exports(&namespace, exports)?;
@@ -94,8 +165,8 @@ fn export_loop(node: &mut Node, session: &zenoh::Session, vehicle: &str, exports
         let mut outlets = Vec::new();
         for (export, spec) in resolved {
             subs.push(node.bus().raw_subscriber(&spec)?);
-            let publisher = declare_publisher(session, vehicle, &spec, export.qos(spec.class))?;
-            outlets.push(Outlet { export, spec, publisher, last_sent: None });
+            let paths = Paths::declare(sessions, vehicle, &spec, &export)?;
+            outlets.push(Outlet { export, spec, paths, last_sent: None });
         }
         let inputs: Vec<&dyn Input> = subs.iter().map(|s| s as &dyn Input).collect();
         let mut rediscover = false;
@@ -161,7 +232,7 @@ fn forward(outlet: &mut Outlet, bytes: &[u8]) -> Result<()> {
     } else {
         bytes.to_vec()
     };
-    outlet.publisher.put(payload).wait().map_err(|e| anyhow::anyhow!("zenoh put: {e}"))?;
+    outlet.paths.put(payload)?;
     outlet.last_sent = Some(Instant::now());
     Ok(())
 }
@@ -209,6 +280,8 @@ fn import_loop(
     }
     tracing::info!(imports = ?imports, "importing");
     let mut publishers: HashMap<String, RawPublisher> = HashMap::new();
+    // Copies of one message sent over several paths (`Export::paths`): the first is delivered.
+    let mut duplicates = Duplicates::new();
     let mut limiter = LogLimiter::new(Duration::from_secs(5));
     let mut drop_one = |topic: &str, e: &anyhow::Error| {
         let total = drops.fetch_add(1, Ordering::Relaxed) + 1;
@@ -227,6 +300,11 @@ fn import_loop(
             drop_one(topic, &anyhow::anyhow!("unknown topic"));
             continue;
         };
+        if let Ok((env, _)) = Envelope::parse(&bytes)
+            && !duplicates.first_copy(topic, env.sent_ns, &bytes, monotonic_ns())
+        {
+            continue;
+        }
         let checked = match check_incoming(&spec, &bytes) {
             Ok(b) => b,
             Err(e) => {
@@ -241,6 +319,5 @@ fn import_loop(
             drop_one(topic, &e);
         }
     }
-    let _ = monotonic_ns;
     Ok(())
 }

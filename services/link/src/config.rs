@@ -71,6 +71,14 @@ pub struct Export {
     pub congestion_control: Option<Congestion>,
     #[serde(default)]
     pub express: Option<bool>,
+    /// Send each message over this many zenoh sessions, each its own connection across the
+    /// link (1-4; more than 1 needs `connect` endpoints). The receiving bridge delivers the
+    /// first copy and drops the others ([`crate::paths::Duplicates`]). Why: TCP delivers in
+    /// order, so a segment lost on the radio holds every message behind it until it is
+    /// resent, 60-200 ms at a 5 % loss; a second connection loses its segments at other
+    /// times. For the setpoints the drone flies by (`controller/command`).
+    #[serde(default = "one")]
+    pub paths: u32,
 }
 
 impl Export {
@@ -96,6 +104,7 @@ impl Export {
             priority: None,
             congestion_control: None,
             express: None,
+            paths: 1,
         }
     }
 }
@@ -174,6 +183,12 @@ impl LinkConfig {
                     bail!("export {}: jpeg_quality must be 1-100", e.topic);
                 }
             }
+            if !(1..=MAX_PATHS).contains(&e.paths) {
+                bail!("export {}: paths must be 1-{MAX_PATHS}", e.topic);
+            }
+            if e.paths > 1 && self.connect.is_empty() {
+                bail!("export {}: paths = {} needs connect endpoints (each path is a connection this host makes)", e.topic, e.paths);
+            }
             if self.import.iter().any(|i| patterns_overlap(i, &e.topic)) {
                 bail!("topic {} is both exported and imported: the bridge would echo it back", e.topic);
             }
@@ -220,6 +235,22 @@ impl LinkConfig {
             set(&mut c, "access_control", access::zenoh_acl(a)?.to_string())?;
         }
         Ok(c)
+    }
+}
+
+/// Most sessions one export may be sent over (`Export::paths`).
+pub const MAX_PATHS: u32 = 4;
+
+impl LinkConfig {
+    /// The most paths any export is sent over (1 when none asks for more).
+    pub fn paths(&self) -> u32 {
+        self.export.iter().map(|e| e.paths).max().unwrap_or(1).max(1)
+    }
+
+    /// The zenoh config of an extra path: this config's identity, TLS, access control and
+    /// connect endpoints, listening on nothing (the first session holds the listen endpoints).
+    pub fn extra_path_config(&self) -> Result<zenoh::Config> {
+        LinkConfig { listen: vec![], ground_link: None, ..self.clone() }.zenoh_config()
     }
 }
 
@@ -287,6 +318,27 @@ mod tests {
         c.export[0].jpeg_quality = None;
         c.mode = "satellite".into();
         assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn paths_need_connect_endpoints_and_stay_within_bounds() {
+        let f: BridgeFile = toml::from_str("[link]\nconnect = [\"tcp/10.0.0.1:7447\"]\nlisten = [\"tcp/0.0.0.0:7448\"]\n[[link.export]]\ntopic = \"controller/command\"\npaths = 2\n[[link.export]]\ntopic = \"vo/pose\"\n").unwrap();
+        f.link.validate().unwrap();
+        assert_eq!((f.link.paths(), f.link.export[1].paths), (2, 1));
+        assert_eq!(LinkConfig::default().paths(), 1);
+        // An extra path connects like the first and listens on nothing (the port is the first's).
+        let extra = f.link.extra_path_config().unwrap();
+        assert_eq!(extra.get_json("listen/endpoints").unwrap(), "[]");
+        assert!(extra.get_json("connect/endpoints").unwrap().contains("tcp/10.0.0.1:7447"));
+        let mut listen_only = f.link.clone();
+        listen_only.connect.clear();
+        let e = listen_only.validate().unwrap_err().to_string();
+        assert!(e.contains("paths = 2 needs connect endpoints"), "{e}");
+        let mut many = f.link.clone();
+        many.export[0].paths = MAX_PATHS + 1;
+        assert!(many.validate().is_err());
+        many.export[0].paths = 0;
+        assert!(many.validate().is_err());
     }
 
     /// A secured drone's `[link]` with its three (dummy) certificate files in `dir`.
@@ -378,6 +430,7 @@ mod tests {
             ("secure-drone", include_str!("../../../deploy/link/secure-drone.toml")),
             ("secure-ground", include_str!("../../../deploy/link/secure-ground.toml")),
             ("secure-monitor", include_str!("../../../deploy/link/secure-monitor.toml")),
+            ("ground-seed", include_str!("../../../deploy/link/ground-seed.toml")),
         ] {
             let f: BridgeFile = toml::from_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
             f.link.validate().unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -15,6 +15,7 @@ pub mod bridge;
 pub mod compress;
 pub mod config;
 pub mod ground_link;
+pub mod paths;
 pub mod qos;
 pub mod remote;
 

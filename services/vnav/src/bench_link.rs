@@ -459,6 +459,7 @@ pub fn print_table(r: &Value) {
     row("command latency ground → drone bus p50 (ms)", "command_latency_ms_p50", "");
     row("command latency ground → drone bus p99 (ms)", "command_latency_ms_p99", "≤ 100");
     row("commands lost on the link (of ~30/s)", "commands_lost", "");
+    row("connections the commands are sent over (paths)", "command_paths", "");
     let mut topics: Vec<String> = Vec::new();
     for c in ["clean", "netem"] {
         if let Some(m) = r[c]["bandwidth_kbit"].as_object() {
@@ -490,7 +491,9 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
     file.link.listen.clear();
     file.link.ground_link = None;
     let connect = file.link.connect.join(",");
-    let session = zenoh::open(file.link.zenoh_config()?).wait().map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    // As the ground's bridge opens them: one session per path its exports ask for.
+    let sessions = vnav_link::bridge::open_sessions(&file.link)?;
+    let session = &sessions[0];
     let (tx, rx) = mpsc::sync_channel::<(String, Vec<u8>)>(4096);
     let mut subs = Vec::new();
     // Each of the ground's imports (a subscription to everything would match no access grant).
@@ -509,7 +512,7 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
     // With the QoS the ground's bridge gives its commands (its export's, else the class's).
     let spec = &topics::CONTROLLER_COMMAND.spec;
     let export = file.link.export.iter().find(|e| e.topic == spec.name).cloned().unwrap_or_else(|| vnav_link::config::Export::of(&spec.name));
-    let publisher = vnav_link::bridge::declare_publisher(&session, vehicle, spec, export.qos(spec.class))?;
+    let publisher = vnav_link::bridge::Paths::declare(&sessions, vehicle, spec, &export)?;
     // Up: the first frame from the drone; then 2 s of warm-up; then the measurement.
     let up_deadline = Instant::now() + Duration::from_secs(60);
     let mut up = None;
@@ -551,7 +554,7 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
         if window.is_some() && Instant::now() >= next_cmd {
             seq += 1;
             let cmd = ControllerCommand { stamp: Stamp { seq, stamp_ns: monotonic_ns() }, ..Default::default() };
-            publisher.put(vnav_schemas::encode(&cmd, monotonic_ns())).wait().map_err(|e| anyhow::anyhow!("zenoh put: {e}"))?;
+            publisher.put(vnav_schemas::encode(&cmd, monotonic_ns()))?;
             next_cmd += Duration::from_millis(33);
         }
     }
@@ -567,10 +570,13 @@ pub fn probe(vehicle: &str, seconds: f64) -> Result<()> {
         "camera_front_latency_ms_p50": lat("camera/front/frame", 0.5),
         "bandwidth_kbit": bandwidth,
         "commands_sent": seq,
+        "command_paths": export.paths,
         "seconds": secs,
     });
     println!("{r}");
-    let _ = session.close().wait();
+    for s in sessions {
+        let _ = s.close().wait();
+    }
     Ok(())
 }
 

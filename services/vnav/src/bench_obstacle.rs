@@ -93,6 +93,8 @@ pub struct Options {
     pub negatives: usize,
     pub threads: usize,
     pub seed: u64,
+    /// The detector's config (`--config`; the library's defaults otherwise).
+    pub config: ObstacleConfig,
 }
 
 const W: u32 = 640;
@@ -899,7 +901,7 @@ fn pct(a: usize, b: usize) -> f64 {
 
 pub fn run(o: &Options) -> Result<Value> {
     opencv::core::set_num_threads(1)?;
-    let cfg = ObstacleConfig::default();
+    let cfg = o.config;
     let started = std::time::Instant::now();
 
     // 1. Encounters and negatives, spread over the worker threads.
@@ -1243,22 +1245,6 @@ mod tests {
         let boxed = |t: &Arc<MipTexture>| Obstacle::panel(Vector3::new(2.0, 0.0, 0.0), 0.0, 1.0, 1.0, fit(t, [1.0; 3]));
         assert!(w.tx.low_texture(&boxed(&w.tx.rocket)));
         assert!(!w.tx.low_texture(&boxed(&w.tx.coffee)) && !w.tx.low_texture(&Obstacle::panel(Vector3::new(2.0, 0.0, 0.0), 0.0, 1.0, 1.0, flat())));
-    }
-
-    /// Not a test: `VNAV_REPLAY=17,n3 [VNAV_REPLAY_CONFIG=detector.toml]
-    /// cargo test -j 1 --workspace --lib replay_runs -- --ignored --nocapture`
-    /// traces single benchmark runs (see [`replay`]).
-    #[test]
-    #[ignore]
-    fn replay_runs() {
-        let spec = std::env::var("VNAV_REPLAY").unwrap_or_else(|_| "0".into());
-        let cfg = match std::env::var("VNAV_REPLAY_CONFIG") {
-            Ok(p) => toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap(),
-            Err(_) => ObstacleConfig::default(),
-        };
-        for l in replay(&spec, 1, cfg).unwrap() {
-            println!("{l}");
-        }
     }
 
     #[test]

@@ -99,13 +99,7 @@ pub fn run(o: &Options) -> Result<()> {
     };
     let text = std::fs::read_to_string(&calib).with_context(|| format!("cannot read calibration {}", calib.display()))?;
     let calibrated = intrinsics_from_yaml(&text).with_context(|| format!("bad calibration {}", calib.display()))?;
-    let mut cfg: ObstacleConfig = match &o.config {
-        Some(p) => {
-            let t = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-            toml::from_str(&t).with_context(|| format!("bad detector config {}", p.display()))?
-        }
-        None => ObstacleConfig::default(),
-    };
+    let mut cfg = detector_config(o.config.as_deref())?;
     if let Some(r) = o.rule {
         cfg = if r == Rule::Seed && o.config.is_none() { ObstacleConfig::seed() } else { ObstacleConfig { rule: r, ..cfg } };
     }
@@ -163,4 +157,13 @@ pub fn parse_rule(s: &str) -> Result<Rule, String> {
         "seed" => Ok(Rule::Seed),
         _ => Err(format!("unknown rule `{s}` (speed_adaptive | seed)")),
     }
+}
+
+/// The detector config from a TOML file (`vnav_obstacle::ObstacleConfig`,
+/// e.g. the `[detector]` table of deploy/config/obstacle.toml), or the
+/// library's defaults without one.
+pub fn detector_config(path: Option<&std::path::Path>) -> Result<ObstacleConfig> {
+    let Some(p) = path else { return Ok(ObstacleConfig::default()) };
+    let t = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    toml::from_str(&t).with_context(|| format!("bad detector config {}", p.display()))
 }

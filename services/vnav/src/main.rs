@@ -339,6 +339,12 @@ enum BenchCmd {
         threads: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Detector config TOML (vnav_obstacle::ObstacleConfig; default: the library's defaults, as deploy/config/obstacle.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Trace single runs instead (e.g. `518,673,n3-5`: encounters, and negatives after `n`), one line per evaluated frame.
+        #[arg(long)]
+        replay: Option<String>,
     },
     /// Planner: SA against Theta* on 100 random 50x50 maps and the indoor/outdoor maps.
     Planner {
@@ -500,8 +506,14 @@ fn main() -> Result<()> {
         Cmd::Eval { what: EvalCmd::Obstacle { folder, calib, out, speed, rule, config } } => {
             eval_obstacle::run(&eval_obstacle::Options { folder, calib, out, speed, rule, config })?;
         }
-        Cmd::Bench { what: BenchCmd::Obstacle { json, encounters, negatives, threads, seed } } => {
-            let r = bench_obstacle::run(&bench_obstacle::Options { encounters, negatives, threads, seed })?;
+        Cmd::Bench { what: BenchCmd::Obstacle { replay: Some(spec), seed, config, .. } } => {
+            for line in bench_obstacle::replay(&spec, seed, eval_obstacle::detector_config(config.as_deref())?)? {
+                println!("{line}");
+            }
+        }
+        Cmd::Bench { what: BenchCmd::Obstacle { json, encounters, negatives, threads, seed, config, replay: None } } => {
+            let config = eval_obstacle::detector_config(config.as_deref())?;
+            let r = bench_obstacle::run(&bench_obstacle::Options { encounters, negatives, threads, seed, config })?;
             bench_obstacle::print_table(&r);
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
