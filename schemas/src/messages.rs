@@ -86,6 +86,15 @@ pub struct VehicleState {
     pub link: LinkStatus,
 }
 
+impl VehicleState {
+    /// `(armed, landed)` as the autopilot reported them, or `None` while the gateway does not
+    /// hear the autopilot: a gateway (re)started mid-flight says "disarmed, landed" until it
+    /// does, and that must not read as a landing.
+    pub fn armed_landed_from_link(&self) -> Option<(bool, bool)> {
+        self.link.connected.then_some((self.armed, self.landed))
+    }
+}
+
 // --------------------------------------------------------------------- vo
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

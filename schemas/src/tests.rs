@@ -86,6 +86,8 @@ fn frame_round_trip_and_validation() {
 #[test]
 fn topic_specs() {
     assert_eq!(topics::VO_POSE.spec.history, 1);
+    assert_eq!(topics::CAMERA_DOWN.spec.history, 1);
+    assert_eq!(topics::CONTROLLER_COMMAND.spec.history, 0);
     assert!(!topics::CAMERA_DOWN.spec.reliable());
     assert!(topics::CONTROLLER_COMMAND.spec.reliable());
     assert_eq!(topics::spec_by_name("health/vo").unwrap().schema, "vnav.Health");
@@ -95,3 +97,11 @@ fn topic_specs() {
 
 #[path = "tests_fuzz.rs"]
 mod fuzz;
+
+#[test]
+fn armed_and_landed_count_only_from_the_link() {
+    let mut s = VehicleState { armed: false, landed: true, ..Default::default() };
+    assert_eq!(s.armed_landed_from_link(), None);
+    s.link.connected = true;
+    assert_eq!(s.armed_landed_from_link(), Some((false, true)));
+}

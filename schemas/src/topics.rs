@@ -52,9 +52,12 @@ impl<M> Clone for Topic<M> {
 
 impl<M: Schema> Topic<M> {
     pub const fn new(name: &'static str, class: TopicClass, max_message_len: usize) -> Self {
+        // A state topic's last sample, and a camera's last frame, go to a subscriber that joins
+        // late: a service restarted mid-flight answers the frame the lock-step simulation is
+        // waiting on instead of stalling it. Commands are never replayed.
         let history = match class {
-            TopicClass::State => 1,
-            TopicClass::Frame | TopicClass::Command => 0,
+            TopicClass::State | TopicClass::Frame => 1,
+            TopicClass::Command => 0,
         };
         Topic {
             spec: TopicSpec { name: Cow::Borrowed(name), schema: M::NAME, version: M::VERSION, class, max_message_len, history },

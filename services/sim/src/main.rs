@@ -46,6 +46,9 @@
 //!   frame of that camera. A consumer that has not answered after `timeout_s` (default 2 s)
 //!   is logged in one line and counted absent: it is not waited for again until it publishes
 //!   something (a consumer that starts late or crashes costs one timeout, not one per frame).
+//!   A consumer restarted while an instant waits on it is handed that instant's frame as the
+//!   camera topic's history when it subscribes (within the bus's 100 ms upkeep), so it answers
+//!   the instant and the flight goes on without the timeout.
 //!   The autopilot's offboard timeout (0.5 s) runs on simulated time: a gateway must send a
 //!   setpoint per controller command, not on a wall-clock timer, or lock-step outruns it.
 //!   The pseudo-topic `mavlink/setpoint` closes the loop through the autopilot: while it is in
@@ -76,11 +79,12 @@ use vnav_sim::{Sim, TruePose};
 
 /// The lock-step pseudo-topic answered by a MAVLink setpoint (see the module docs).
 const SETPOINT_TOPIC: &str = "mavlink/setpoint";
-/// Lock-step: how long an instant waits for a consumer that has not answered anything yet (a
-/// service still starting, which missed its first frames, or one that answers only once it
-/// has history, like the obstacle detector's reference frame) before it is not waited for
-/// until it publishes. The full `clock.timeout_s` is for consumers that were answering.
-const FIRST_ANSWER_WAIT: Duration = Duration::from_secs(1);
+/// Lock-step: how long an instant waits for a consumer that has sent nothing since its frames
+/// went out before it is not waited for until it publishes: a service still starting (it
+/// missed its first frames), or one killed and restarted, and one that answers only once it
+/// has history (the obstacle detector's reference frame, after a start or a restart). The
+/// full `clock.timeout_s` is for consumers that keep publishing but have not answered yet.
+const SILENT_WAIT: Duration = Duration::from_secs(1);
 
 #[derive(Parser, Debug)]
 #[command(name = "vnav-sim", about = "Quadcopter simulator: MAVLink autopilot, rendered cameras, ground truth")]
@@ -585,13 +589,13 @@ fn main() -> Result<()> {
                 };
                 !answered && !st.absent
             });
-            if w.since.elapsed() >= FIRST_ANSWER_WAIT.min(timeout) {
-                let never: Vec<usize> = w.pending.iter().map(|&(i, _)| i).filter(|&i| states[i].heard_at.is_none()).collect();
-                for &i in &never {
-                    tracing::info!(seq = w.seq, topic = %consumers[i].topic, "lock-step: no answer yet (starting?); not waiting for it until it publishes");
+            if w.since.elapsed() >= SILENT_WAIT.min(timeout) {
+                let silent: Vec<usize> = w.pending.iter().map(|&(i, _)| i).filter(|&i| states[i].heard_at.is_none_or(|t| t < w.since)).collect();
+                for &i in &silent {
+                    tracing::info!(seq = w.seq, topic = %consumers[i].topic, "lock-step: nothing from it since the frames went out (starting or restarted?); not waiting for it until it publishes");
                     set_absent(&mut states[i], &consumers[i].answer);
                 }
-                w.pending.retain(|&(i, _)| !never.contains(&i));
+                w.pending.retain(|&(i, _)| !silent.contains(&i));
             }
             if !w.pending.is_empty() {
                 if Instant::now() < w.deadline {

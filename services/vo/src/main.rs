@@ -106,9 +106,7 @@ fn main() -> Result<()> {
                         attitude: vnav_vo::Euler::new(a.roll, a.pitch, a.yaw),
                         altitude_sonar_m: s.altitude_sonar_m,
                         altitude_baro_m: s.altitude_baro_m,
-                        // A gateway (re)started mid-flight says "landed" until it hears the
-                        // autopilot: only a state from the link counts.
-                        landed: s.link.connected && s.landed,
+                        landed: s.armed_landed_from_link().is_some_and(|(_, landed)| landed),
                     });
                 }
             }

@@ -242,11 +242,8 @@ fn watch(
         }
         while let Some(s) = state.recv()? {
             connected = s.link.connected;
-            // A gateway (re)started mid-flight reports "disarmed, landed" until it hears the
-            // autopilot: only a state from the link counts.
-            if connected {
-                armed = s.armed;
-                landed = s.landed;
+            if let Some((a, l)) = s.armed_landed_from_link() {
+                (armed, landed) = (a, l);
             }
         }
         match phase {
