@@ -97,11 +97,16 @@ pub struct ObstacleConfig {
     /// vehicle's half-size (`path_half_size_m`, width and height) seen at the
     /// detection distance, plus `foe_tolerance_px` for the FOE's noise (a
     /// camera rotation during the interval shifts it by shift/(s − 1)).
-    /// A tree crown the vehicle passes under, an object passing beside, a
+    /// A tree crown well above the vehicle, an object passing beside, a
     /// near object sliding across the view in sideways flight: no collision.
     pub path_gate: bool,
-    /// The vehicle's half width and half height (m): the controller's
-    /// `uav_width_m` / `uav_height_m` halved (AR.Drone 2.0, 0.52 × 0.13 m).
+    /// Half width and half height (m) of what must not be struck: the
+    /// controller's safety envelope, its `uav_width_m` / `uav_height_m`
+    /// halved (AR.Drone 2.0, 0.52 × 0.13 m) plus Eq. 5.11's `margin_m`
+    /// (0.2 m) each side. With the bare body (0.26 × 0.065 m, before session
+    /// 8) a crown hanging 10-20 cm above the body was no obstacle until the
+    /// trunk below it was 1 s away, when the crown was already within 0.2-0.4
+    /// m of the envelope (`vnav bench obstacle`, hover at 0.5-0.8 m/s).
     pub path_half_size_m: [f64; 2],
     pub foe_tolerance_px: f64,
     /// `Rule::SpeedAdaptive`: report an obstacle only when this many
@@ -140,7 +145,7 @@ impl Default for ObstacleConfig {
             second_reference_factor: 1.5,
             second_reference_gate: 0.5,
             path_gate: true,
-            path_half_size_m: [0.26, 0.065],
+            path_half_size_m: [0.46, 0.265],
             foe_tolerance_px: 15.0,
             confirm_frames: 1,
         }

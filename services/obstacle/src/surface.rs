@@ -47,13 +47,17 @@ pub struct SurfaceParams {
 
 impl Default for SurfaceParams {
     fn default() -> Self {
+        // Session 8: tolerances 3 px + 20 % → 2 px + 10 % of the flow, 8 → 6
+        // points, 3 → 5 surfaces, so a tree's crown (nearer, expanding
+        // faster) comes out apart from its trunk instead of inside the trunk's
+        // model (`vnav bench obstacle`: services/obstacle/bench-results/README.md, s8).
         Self {
-            pos_tol_px: 3.0,
-            flow_rel_tol: 0.2,
+            pos_tol_px: 2.0,
+            flow_rel_tol: 0.1,
             size_log_tol: 0.35,
             iterations: 200,
-            min_points: 8,
-            max_surfaces: 3,
+            min_points: 6,
+            max_surfaces: 5,
             min_sample_separation_px: 8.0,
             seed: 0x0b57_ac1e,
         }

@@ -19,17 +19,15 @@
 //! attitude wobble.
 //!
 //! Scoring (per encounter):
-//! - the distance to the obstacle is to its nearest part the vehicle's body
-//!   (0.52 × 0.13 m, the controller's `uav_width_m` × `uav_height_m`) would
-//!   strike flying on: the obstacle "situated in the UAV path" of Table 4.1.
-//!   For a tree whose crown hangs into that band this is the crown (the
-//!   vehicle meets it before the trunk); a crown above it is not in the path,
-//!   and detecting it is early. The same rate scored on the nearest part inside
-//!   the controller's safety envelope (the body grown by Eq. 5.11's 20 cm each
-//!   side) is printed beside it: a crown hanging just above the body band is
-//!   then what counts, which makes the ~1 s-to-contact detections of such
-//!   crowns on time, and late the trees whose crown enters the envelope out of
-//!   the camera's view;
+//! - the distance to the obstacle is to its nearest part inside the
+//!   controller's safety envelope flying on: the vehicle's body (0.52 × 0.13 m,
+//!   the controller's `uav_width_m` × `uav_height_m`) grown by Eq. 5.11's 20 cm
+//!   each side, what the avoidance keeps clear (the obstacle "situated in the
+//!   UAV path" of Table 4.1). For a tree whose crown hangs into that band this
+//!   is the crown, which the vehicle meets before the trunk. The same rate
+//!   scored on the bare body (the definition until session 7) is printed
+//!   beside it: a crown in the envelope but above the body is then not in the
+//!   path, and detecting it 1 s before it reaches the envelope is "early";
 //! - textured, flight: success when the first detection happens with the
 //!   surface between 0.5 and 1.2 m (the issue's target); earlier is "early",
 //!   none before 0.5 m "missed";
@@ -422,11 +420,13 @@ struct Encounter {
     indoor: bool,
     scenario: Scenario,
     speed: f64,
-    /// Surface distance (m) and true time to contact (s) at the first detection.
+    /// Distance (m) and true time to contact (s) at the first detection, to the
+    /// nearest part inside the controller's safety envelope (body + Eq. 5.11's
+    /// 20 cm each side): what every rate but the body's is scored on.
     first: Option<(f64, f64)>,
-    /// The same for the nearest part inside the controller's safety envelope
-    /// (body + Eq. 5.11's 20 cm each side): the rate printed beside.
-    first_envelope: Option<(f64, f64)>,
+    /// The same to the nearest part the bare body would strike (the scoring
+    /// before session 8): the rate printed beside.
+    first_body: Option<(f64, f64)>,
     /// First "cannot see" or detection at ≥ 0.5 m (textureless scoring).
     flagged_before_half_m: bool,
     very_close_before_end: bool,
@@ -456,9 +456,9 @@ impl Encounter {
     fn success_as_textured(&self) -> bool {
         in_window(self.scenario, self.first)
     }
-    /// Success of a textured obstacle scored on the safety envelope.
-    fn success_envelope(&self) -> bool {
-        in_window(self.scenario, self.first_envelope)
+    /// Success of a textured obstacle scored on the bare body.
+    fn success_body(&self) -> bool {
+        in_window(self.scenario, self.first_body)
     }
     /// Success as in the module docs.
     fn success(&self) -> bool {
@@ -660,7 +660,7 @@ impl Worker {
             eprintln!("  obstacle surfaces: {}", describe_surfaces(&placed.obstacle, &self.tx));
         }
         let low_texture = self.tx.low_texture(&placed.obstacle);
-        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_envelope: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
+        let mut e = Encounter { index: i, kind, low_texture, indoor, scenario, speed, first: None, first_body: None, flagged_before_half_m: false, very_close_before_end: false, evaluated: 0, cannot_see: 0, max_scale: 1.0, max_inverse_ttc: 0.0, zones: None, frames: 0 };
         let mut keep = keep;
         let t0_ns = 1_000_000_000u64 + i * 100_000_000_000;
         let mut k = 0u64;
@@ -738,9 +738,9 @@ impl Worker {
                 if d.detected && e.first.is_none() {
                     // Shift the surface distance to the compared-frame midpoint? No:
                     // the decision is taken now, at this frame's distance.
-                    e.first = Some((dist, dist / speed));
+                    e.first_body = Some((dist, dist / speed));
                     let env = placed.geom.in_envelope(cam_x + shift, alt).map_or(dist, |d| d.min(dist));
-                    e.first_envelope = Some((env, env / speed));
+                    e.first = Some((env, env / speed));
                     // In hover the camera is still and the obstacle came
                     // closer: judge the zones against where it is now.
                     if !matches!(kind, Kind::Wall | Kind::Textureless) {
@@ -957,8 +957,8 @@ pub fn run(o: &Options) -> Result<Value> {
     // The rate as before session 5, the low-texture boxes counted as textured.
     let labelled: Vec<&Encounter> = enc.iter().filter(|e| e.kind != Kind::Textureless).collect();
     let ok_labelled = labelled.iter().filter(|e| e.success_as_textured()).count();
-    // Scored on the safety envelope instead of the body.
-    let ok_envelope = textured.iter().filter(|e| e.success_envelope()).count();
+    // Scored on the bare body instead of the safety envelope (before session 8).
+    let ok_body = textured.iter().filter(|e| e.success_body()).count();
     let neg_s: f64 = neg.iter().map(|n| n.2).sum();
     let alarms: usize = neg.iter().map(|n| n.1).sum();
     let fa10 = alarms as f64 / (neg_s / 600.0);
@@ -1030,7 +1030,7 @@ pub fn run(o: &Options) -> Result<Value> {
         .filter(|e| !e.success())
         .map(|e| {
             json!({"index": e.index, "type": e.type_name(), "indoor": e.indoor, "scenario": if e.scenario == Scenario::Flight { "flight" } else { "hover" },
-                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_envelope_m": e.first_envelope.map(|f| f.0),
+                "speed": e.speed, "first_m": e.first.map(|f| f.0), "first_ttc_s": e.first.map(|f| f.1), "first_body_m": e.first_body.map(|f| f.0),
                 "evaluated": e.evaluated, "cannot_see": e.cannot_see, "max_scale": e.max_scale, "max_inverse_ttc": e.max_inverse_ttc})
         })
         .collect();
@@ -1041,7 +1041,7 @@ pub fn run(o: &Options) -> Result<Value> {
         "detection_rate_pct": pct(ok, textured.len()),
         "low_texture_box_encounters": labelled.len() - textured.len(),
         "detection_rate_pct_incl_low_texture_boxes": pct(ok_labelled, labelled.len()),
-        "detection_rate_pct_envelope": pct(ok_envelope, textured.len()),
+        "detection_rate_pct_body_path": pct(ok_body, textured.len()),
         "false_alarms_per_10min": fa10,
         "negative_minutes": neg_s / 60.0,
         "false_alarms": alarms,
@@ -1123,11 +1123,11 @@ pub fn print_table(v: &Value) {
     }
     let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
     println!(
-        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact): {:.1} % of {}",
+        "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact, nearest part in the safety envelope): {:.1} % of {}",
         f("detection_rate_pct"),
         v["textured_encounters"]
     );
-    println!("  scored on the nearest part inside the safety envelope (body + 20 cm each side): {:.1} %", f("detection_rate_pct_envelope"));
+    println!("  scored on the nearest part the bare body would strike (before session 8): {:.1} %", f("detection_rate_pct_body_path"));
     println!(
         "  with the low-texture boxes counted as textured (before session 5): {:.1} % of {}",
         f("detection_rate_pct_incl_low_texture_boxes"),
@@ -1174,14 +1174,14 @@ pub fn replay(spec: &str, seed: u64, cfg: ObstacleConfig) -> Result<Vec<String>>
                 eprintln!("encounter {i}:");
                 let e = w.approach(i, seed, cfg, None, true)?;
                 format!(
-                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} (envelope {:?}) cannot_see {}/{} max_scale {:.3}",
+                    "{i} {} {} {:?} {:.2} m/s: {} first {:?} (body {:?}) cannot_see {}/{} max_scale {:.3}",
                     e.type_name(),
                     if e.indoor { "indoor" } else { "outdoor" },
                     e.scenario,
                     e.speed,
                     if e.success() { "ok" } else if e.early() { "EARLY" } else { "MISSED" },
                     e.first,
-                    e.first_envelope,
+                    e.first_body,
                     e.cannot_see,
                     e.evaluated,
                     e.max_scale
