@@ -139,6 +139,9 @@ impl Tls {
     }
 }
 
+/// Most sessions one export may be sent over (`Export::paths`).
+pub const MAX_PATHS: u32 = 4;
+
 fn default_mode() -> String {
     "peer".into()
 }
@@ -236,12 +239,7 @@ impl LinkConfig {
         }
         Ok(c)
     }
-}
 
-/// Most sessions one export may be sent over (`Export::paths`).
-pub const MAX_PATHS: u32 = 4;
-
-impl LinkConfig {
     /// The most paths any export is sent over (1 when none asks for more).
     pub fn paths(&self) -> u32 {
         self.export.iter().map(|e| e.paths).max().unwrap_or(1).max(1)
