@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Makes the certificates of the secured zenoh link (issue 5, link security): a private CA and one
+# Makes the certificates of the secured zenoh link (link security): a private CA and one
 # identity per role, CN = the role name, which is what the link's access control matches
 # (zenoh `access_control` subjects by `cert_common_names`).
 #

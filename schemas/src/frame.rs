@@ -141,6 +141,58 @@ impl FrameHeader {
     }
 }
 
+/// Integer luma weights: gray = (r·R + g·G + b·B + 2^(shift−1)) >> shift, with r + g + b =
+/// 2^shift, so white stays 255.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LumaWeights {
+    pub r: u32,
+    pub g: u32,
+    pub b: u32,
+    pub shift: u32,
+}
+
+impl LumaWeights {
+    /// BT.601 (0.299, 0.587, 0.114) in 8 fractional bits: 77, 150, 29.
+    pub const BT601_Q8: LumaWeights = LumaWeights { r: 77, g: 150, b: 29, shift: 8 };
+    /// BT.601 in 15 fractional bits, as OpenCV's `cvtColor(COLOR_BGR2GRAY)` rounds 8-bit
+    /// images: 9798, 19235, 3735.
+    pub const BT601_Q15: LumaWeights = LumaWeights { r: 9798, g: 19235, b: 3735, shift: 15 };
+}
+
+/// Why a frame cannot be turned into gray bytes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum GrayError {
+    /// Only raw colour frames are converted (gray frames are used in place, JPEG needs a decoder).
+    #[error("cannot convert {0:?} frames to gray")]
+    Format(PixelFormat),
+    #[error("colour frame {width}×{height} stride {stride}: {len} bytes")]
+    Size { width: usize, height: usize, stride: usize, len: usize },
+}
+
+/// A raw BGR or RGB frame (`header`, its `pixels`) to tightly packed 8-bit gray in `out`
+/// (resized to width × height), with the integer luma `weights`.
+pub fn to_gray(header: &FrameHeader, pixels: &[u8], weights: LumaWeights, out: &mut Vec<u8>) -> Result<(), GrayError> {
+    let (w, h, stride) = (header.width as usize, header.height as usize, header.stride as usize);
+    let (r, b) = match header.format {
+        PixelFormat::Bgr8 => (2, 0),
+        PixelFormat::Rgb8 => (0, 2),
+        f => return Err(GrayError::Format(f)),
+    };
+    if stride < 3 * w || (h > 0 && pixels.len() < stride * (h - 1) + 3 * w) {
+        return Err(GrayError::Size { width: w, height: h, stride, len: pixels.len() });
+    }
+    let LumaWeights { r: wr, g: wg, b: wb, shift } = weights;
+    let half = 1u32 << (shift - 1);
+    out.resize(w * h, 0);
+    for y in 0..h {
+        let row = &pixels[y * stride..y * stride + 3 * w];
+        for (o, p) in out[y * w..(y + 1) * w].iter_mut().zip(row.chunks_exact(3)) {
+            *o = ((wr * p[r] as u32 + wg * p[1] as u32 + wb * p[b] as u32 + half) >> shift) as u8;
+        }
+    }
+    Ok(())
+}
+
 /// Writes envelope + frame header into the first [`PIXEL_OFFSET`] bytes of a
 /// message buffer; the caller writes the pixels after them in place.
 pub fn write_frame_prefix(out: &mut [u8], header: &FrameHeader, sent_ns: u64) {

@@ -15,7 +15,7 @@ pub mod topics;
 pub use envelope::{Envelope, PayloadKind, ENVELOPE_LEN};
 pub use frame::{CameraId, FrameHeader, PixelFormat};
 pub use messages::*;
-pub use topics::{Topic, TopicClass, TopicSpec};
+pub use topics::{PoseSource, Topic, TopicClass, TopicSpec};
 
 use serde::{de::DeserializeOwned, Serialize};
 

@@ -1,6 +1,6 @@
 //! Every vnav message but frames (see [`crate::frame`]).
 //!
-//! Conventions (SPEC "Conventions"): local NED world frame (x north, y east,
+//! Conventions: local NED world frame (x north, y east,
 //! z down) in metres, body frame FRD, angles in radians with the Euler order
 //! of Eq. 3.25-3.27 (roll φ, pitch θ, yaw ψ); altitude = -z. Every message
 //! carries a [`Stamp`]: a monotonic timestamp taken where the data was born

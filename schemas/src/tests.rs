@@ -105,3 +105,25 @@ fn armed_and_landed_count_only_from_the_link() {
     s.link.connected = true;
     assert_eq!(s.armed_landed_from_link(), Some((false, true)));
 }
+
+#[test]
+fn colour_frames_to_gray_with_either_rounding() {
+    // Pure blue, pure red, white and black, BGR: BT.601 in 8 and in 15 fractional bits.
+    let h = FrameHeader::raw(0, 0, CameraId::Front, PixelFormat::Bgr8, 4, 1);
+    let px = [255, 0, 0, 0, 0, 255, 255, 255, 255, 0, 0, 0];
+    let mut g = Vec::new();
+    to_gray(&h, &px, LumaWeights::BT601_Q8, &mut g).unwrap();
+    assert_eq!(g, vec![29, 77, 255, 0]);
+    to_gray(&h, &px, LumaWeights::BT601_Q15, &mut g).unwrap();
+    assert_eq!(g, vec![29, 76, 255, 0]);
+    // RGB swaps the outer channels; a padded stride is skipped.
+    let h = FrameHeader { stride: 8, data_len: 16, ..FrameHeader::raw(0, 0, CameraId::Down, PixelFormat::Rgb8, 2, 2) };
+    let px = [255, 0, 0, 0, 0, 255, 9, 9, 0, 255, 0, 10, 20, 30, 9, 9];
+    to_gray(&h, &px, LumaWeights::BT601_Q8, &mut g).unwrap();
+    assert_eq!(g, vec![77, 29, 149, ((77 * 10 + 150 * 20 + 29 * 30 + 128u32) >> 8) as u8]);
+    // Gray and JPEG frames are not converted; too few bytes are an error, not a panic.
+    let gray = FrameHeader::raw(0, 0, CameraId::Down, PixelFormat::Gray8, 2, 1);
+    assert_eq!(to_gray(&gray, &[0, 0], LumaWeights::BT601_Q8, &mut g), Err(GrayError::Format(PixelFormat::Gray8)));
+    let short = FrameHeader::raw(0, 0, CameraId::Down, PixelFormat::Bgr8, 2, 2);
+    assert!(matches!(to_gray(&short, &[0; 11], LumaWeights::BT601_Q8, &mut g), Err(GrayError::Size { .. })));
+}

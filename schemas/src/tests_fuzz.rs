@@ -1,4 +1,4 @@
-//! Fuzzing of every decoder (issue 5, Tests): the envelope, the frame header and every
+//! Fuzzing of every decoder: the envelope, the frame header and every
 //! message's `decode`, on arbitrary bytes and on valid encodings mutated and truncated.
 //! Property: no panic, and an `Ok` is a faithful decode (re-encoding it gives the same bytes),
 //! so garbage can only ever come out as an error. Case counts keep each property at well

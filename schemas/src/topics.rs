@@ -8,6 +8,17 @@ use std::marker::PhantomData;
 use crate::frame::{MAX_FRAME_BYTES, PIXEL_OFFSET};
 use crate::{messages::*, Frame, Schema};
 
+/// Which topic a service takes the vehicle's pose from (its `pose_source` config key):
+/// the VO's estimate, or the simulator's truth as the yardstick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum PoseSource {
+    #[default]
+    #[serde(rename = "vo/pose")]
+    VoPose,
+    #[serde(rename = "sim/truth")]
+    SimTruth,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TopicClass {
     /// Camera frames: large, zero-copy, best-effort across the link.

@@ -1,4 +1,4 @@
-//! Faults (issue 5, Tests): kill -9 of each service in turn mid-mission, and bad operator input.
+//! Faults: kill -9 of each service in turn mid-mission, and bad operator input.
 //!
 //! * Every service of the all-in-one setup but the simulator is killed with SIGKILL, one after
 //!   the other, in one lock-step hop: each is back (its first heartbeat from the new process;
@@ -180,7 +180,7 @@ fn each_service_killed_mid_mission_is_back_and_the_mission_completes() {
     }
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(summary["success"].as_bool().unwrap() && status.success(), "{summary}");
-    // The target is 1 s (the figures above). On a loaded CI machine a debug build starts
+    // The target is 1 s (the figures above). On a loaded machine a debug build starts
     // slower: what must hold is that each is back before the lock-step simulation stops
     // waiting for it (the hop scenario's clock timeout, 5 s), so the vehicle's world never
     // moves on without it.

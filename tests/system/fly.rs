@@ -1,4 +1,4 @@
-//! The closed loop (issue 7): `vnav fly` flies a short mission in lock-step on VO alone —
+//! The closed loop: `vnav fly` flies a short mission in lock-step on VO alone —
 //! camera → VO → controller → gateway → the simulator's MAVLink autopilot — takes off, follows
 //! the waypoints, lands within tolerance of the goal (against the simulator's truth) and
 //! writes its summary and plot.

@@ -1,4 +1,4 @@
-//! The ground station (issue 5): `vnav-ground` against a simulated flight (the lock-step hop
+//! The ground station: `vnav-ground` against a simulated flight (the lock-step hop
 //! of fly.rs, with its bridge on loopback), driven in a real browser (Debian's chromium,
 //! headless, by tests/browser/dashboard.mjs with playwright-core): frames of both cameras,
 //! poses and every service's health arrive in the page; bad operator input is refused in

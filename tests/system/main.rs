@@ -2,6 +2,7 @@
 
 mod bus;
 mod camera;
+mod examples;
 mod faults;
 mod fly;
 mod ground;

@@ -1,4 +1,4 @@
-//! Planner and controller services (issue 6): a mission from deploy/maps
+//! Planner and controller services: a mission from deploy/maps
 //! planned around the obstacles; bad maps reported and survived; the
 //! controller hovering until a fresh pose, tracking at ~50 Hz, and a
 //! kill -9 restart that starts from hover without a jump.

@@ -1,4 +1,4 @@
-//! The secured link (issue 5): a drone bridge with mutual TLS and zenoh's access control by
+//! The secured link: a drone bridge with mutual TLS and zenoh's access control by
 //! certificate identity (deploy/certs/make-certs.sh, `[link.tls]`, `[link.access.*]`), probed
 //! over loopback by peers with and without the right certificates. Each peer is a plain zenoh
 //! session built here from zenoh's own config keys, not from our config code.

@@ -112,12 +112,13 @@ fn lockstep_frames_truth_and_mavlink_heartbeat() {
         while let Some(t) = truth.recv().unwrap() {
             truths.insert(t.stamp.seq, t);
         }
-        if let Some((seq, since)) = held {
-            if since.elapsed() > Duration::from_millis(400) && !blocked_ok {
-                assert_eq!(down_seqs.last().unwrap().0, seq, "the simulation went on without an answer");
-                blocked_ok = true;
-                answers.publish(&VoPose { frame_seq: seq, ..Default::default() }).unwrap();
-            }
+        if let Some((seq, since)) = held
+            && since.elapsed() > Duration::from_millis(400)
+            && !blocked_ok
+        {
+            assert_eq!(down_seqs.last().unwrap().0, seq, "the simulation went on without an answer");
+            blocked_ok = true;
+            answers.publish(&VoPose { frame_seq: seq, ..Default::default() }).unwrap();
         }
         std::thread::sleep(Duration::from_millis(2));
     }

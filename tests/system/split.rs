@@ -1,4 +1,4 @@
-//! The drone / ground splits (issue 5): two hosts as network namespaces joined by veth, made a
+//! The drone / ground splits: two hosts as network namespaces joined by veth, made a
 //! Wi-Fi link (5 % loss, 30 ± 10 ms, 10 Mbit/s), each host with its own bus and bridge. The
 //! seed's split flies the lock-step hop with VO, detection and control on the ground; the
 //! on-board split flies it too; and a 10 s cut of the link mid-mission makes the drone hold,
@@ -208,7 +208,7 @@ fn a_10_s_link_cut_mid_mission_holds_returns_and_lands_and_the_onboard_recording
     assert!(s["landed"].as_bool().unwrap(), "{s}\n{t:#?}");
     // Landed at the take-off point (the origin), from the truth track.
     let csv = std::fs::read_to_string(f.out.join("flight.csv")).unwrap();
-    let last = csv.lines().filter(|l| l.starts_with("truth,")).last().unwrap().to_string();
+    let last = csv.lines().rfind(|l| l.starts_with("truth,")).unwrap().to_string();
     let xy: Vec<f64> = last.split(',').skip(2).take(2).map(|v| v.parse().unwrap()).collect();
     assert!(xy[0].hypot(xy[1]) < 0.6, "landed at {xy:?}, not at the take-off point: {s}");
     // The link came back: the landing happened during the cut, and the ground (`vnav fly`,

@@ -99,7 +99,7 @@ fn rendered_frames_give_poses_with_their_seq_along_the_truth() {
     assert!(last.velocity[0] > 0.5 && last.velocity[0] < 1.3, "u = {} m/s (truth 0.82)", last.velocity[0]);
 }
 
-/// The form: a short stream recorded with `vnav record`, injected
+/// A short stream recorded with `vnav record`, injected
 /// with `vnav replay --fast` into a running vnav-vo, gives a trajectory
 /// within tolerance of its truth (frames the VO skipped while busy are
 /// simply not answered: it takes the latest frame).

@@ -34,7 +34,7 @@ pub fn load_with_overrides<T: DeserializeOwned + Default>(path: Option<&Path>, o
         }
         None => toml::Table::new(),
     };
-    merge(&mut base, over);
+    vnav_common::toml_merge::merge(&mut base, &over);
     let what = path.map_or("the defaults".to_string(), |p| p.display().to_string());
     toml::Value::Table(base).try_into().with_context(|| format!("config {what} with overrides {o:?}"))
 }
@@ -45,17 +45,6 @@ pub fn parse_overrides(o: &str) -> Result<toml::Table> {
     match t.remove("set") {
         Some(toml::Value::Table(t)) => Ok(t),
         _ => anyhow::bail!("bad config overrides {OVERRIDES_ENV}={o:?}"),
-    }
-}
-
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
     }
 }
 

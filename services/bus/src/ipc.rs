@@ -14,7 +14,7 @@
 use std::mem::MaybeUninit;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{BusError, Result};
 use iceoryx2::prelude::*;
 use vnav_schemas::{TopicClass, TopicSpec};
 
@@ -62,16 +62,16 @@ impl Bus {
     /// memory never blocks us (iceoryx2's best-known pitfall).
     pub fn new(name: &str, vehicle: &str) -> Result<Bus> {
         if vehicle.is_empty() || vehicle.contains(['/', ' ']) {
-            bail!("vehicle name {vehicle:?} must be non-empty, without '/' or spaces");
+            return Err(BusError::BadVehicle { vehicle: vehicle.to_string() });
         }
-        let node_name: NodeName = name.try_into().with_context(|| format!("bad node name {name:?}"))?;
+        let node_name = NodeName::new(name).map_err(|source| BusError::NodeName { name: name.to_string(), source })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             // Our own event loop handles SIGINT/SIGTERM through the WaitSet.
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .config(&iceoryx2_config())
             .create::<Ipc>()
-            .context("creating the iceoryx2 node")?;
+            .map_err(|source| BusError::CreateNode { source })?;
         let swept = node.try_cleanup_dead_nodes();
         if swept.cleanups > 0 || swept.failed_cleanups > 0 {
             tracing::info!(cleaned = swept.cleanups, failed = swept.failed_cleanups, "swept dead iceoryx2 nodes");
@@ -89,7 +89,7 @@ impl Bus {
 
     fn service_name(&self, topic: &str) -> Result<ServiceName> {
         let full = format!("{}/{}", self.namespace, topic);
-        full.as_str().try_into().with_context(|| format!("bad topic name {topic:?}"))
+        full.as_str().try_into().map_err(|source| BusError::TopicName { topic: topic.to_string(), source })
     }
 
     fn pubsub(&self, spec: &TopicSpec) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], ()>> {
@@ -104,8 +104,7 @@ impl Bus {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("opening topic {} (publish-subscribe)", spec.name))
+            .map_err(|source| BusError::OpenPubSub { topic: spec.name.to_string(), source })
     }
 
     fn event(&self, spec: &TopicSpec) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
@@ -116,8 +115,7 @@ impl Bus {
             .max_listeners(MAX_SUBSCRIBERS * 2)
             .max_nodes(MAX_NODES * 2)
             .open_or_create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("opening topic {} (event)", spec.name))
+            .map_err(|source| BusError::OpenEvent { topic: spec.name.to_string(), source })
     }
 
     /// A publisher of raw messages (envelope included) on `spec`.
@@ -143,14 +141,12 @@ impl Bus {
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .backpressure_strategy(strategy)
             .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("creating a publisher on {}", spec.name))?;
+            .map_err(|source| BusError::CreatePublisher { topic: spec.name.to_string(), source })?;
         let notifier = self
             .event(spec)?
             .notifier_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("creating a notifier on {}", spec.name))?;
+            .map_err(|source| BusError::CreateNotifier { topic: spec.name.to_string(), source })?;
         Ok(RawPublisher { spec: spec.clone(), inner: std::sync::Arc::new(PublisherPorts { publisher, notifier }) })
     }
 
@@ -162,14 +158,12 @@ impl Bus {
             .subscriber_builder()
             .buffer_size(buffer_size(spec.class))
             .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("creating a subscriber on {}", spec.name))?;
+            .map_err(|source| BusError::CreateSubscriber { topic: spec.name.to_string(), source })?;
         let listener = self
             .event(spec)?
             .listener_builder()
             .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .with_context(|| format!("creating a listener on {}", spec.name))?;
+            .map_err(|source| BusError::CreateListener { topic: spec.name.to_string(), source })?;
         Ok(RawSubscriber { spec: spec.clone(), subscriber, listener })
     }
 
@@ -196,7 +190,7 @@ pub fn list_topics(namespace: &str) -> Result<Vec<String>> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| anyhow::anyhow!("listing iceoryx2 services: {e:?}"))?;
+    .map_err(|source| BusError::ListServices { source })?;
     names.sort();
     names.dedup();
     Ok(names)
@@ -232,13 +226,13 @@ impl RawPublisher {
     /// earlier sample's bytes, never uninitialised pages).
     pub fn publish_in_place(&self, len: usize, fill: impl FnOnce(&mut [u8])) -> Result<()> {
         if len > self.spec.max_message_len {
-            bail!("message of {len} bytes exceeds the {} byte limit of {}", self.spec.max_message_len, self.spec.name);
+            return Err(BusError::TooLong { topic: self.spec.name.to_string(), len, max: self.spec.max_message_len });
         }
         let mut sample = self
             .inner
             .publisher
             .loan_slice_uninit(len)
-            .map_err(|e| anyhow::anyhow!("loaning {len} bytes on {}: {e:?}", self.spec.name))?;
+            .map_err(|source| BusError::Loan { topic: self.spec.name.to_string(), len, source })?;
         {
             let uninit: &mut [MaybeUninit<u8>] = sample.payload_mut();
             // SAFETY: u8 has no invalid bit patterns, the slice is exactly `len`
@@ -249,8 +243,8 @@ impl RawPublisher {
         }
         // SAFETY: written by `fill` above.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| anyhow::anyhow!("sending on {}: {e:?}", self.spec.name))?;
-        self.inner.notifier.notify().map_err(|e| anyhow::anyhow!("notifying {}: {e:?}", self.spec.name))?;
+        sample.send().map_err(|source| BusError::Send { topic: self.spec.name.to_string(), source })?;
+        self.inner.notifier.notify().map_err(|source| BusError::Notify { topic: self.spec.name.to_string(), source })?;
         Ok(())
     }
 
@@ -301,7 +295,7 @@ impl RawSubscriber {
         self.subscriber
             .receive()
             .map(|s| s.map(RawSample))
-            .map_err(|e| anyhow::anyhow!("receiving on {}: {e:?}", self.spec.name))
+            .map_err(|source| BusError::Receive { topic: self.spec.name.to_string(), source })
     }
 
     /// Sleeps until woken by a publisher or `timeout` passes, then clears
@@ -310,7 +304,7 @@ impl RawSubscriber {
         self.listener
             .timed_wait(|_| {}, timeout)
             .map(|_| ())
-            .map_err(|e| anyhow::anyhow!("waiting on {}: {e:?}", self.spec.name))
+            .map_err(|source| BusError::Wait { topic: self.spec.name.to_string(), source })
     }
 
     /// Whether samples are waiting. History handed over by a publisher's

@@ -12,14 +12,20 @@
 //! A service's `main` is a few lines ([`node::Node`]): init from the
 //! environment the launcher gives it, subscribe, publish, then
 //! [`node::Node::run`] over incoming events.
+//!
+//! Every bus operation fails with a [`BusError`]: one variant per operation
+//! (opening a topic, loaning, sending, waiting, ...), carrying the topic and
+//! the iceoryx2 error as its source.
 
 pub mod checkpoint;
 pub mod clock;
 pub mod config;
+pub mod error;
 pub mod ipc;
 pub mod node;
 pub mod typed;
 
+pub use error::{BusError, Result};
 pub use ipc::{Bus, RawPublisher, RawSample, RawSubscriber};
 pub use node::{Event, Flow, Node};
 pub use typed::{FramePublisher, FrameSample, FrameSubscriber, Publisher, Subscriber};

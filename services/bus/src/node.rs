@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
+use crate::error::{BusError, Result};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use serde::de::DeserializeOwned;
@@ -24,11 +24,12 @@ use crate::clock::monotonic_ns;
 use crate::ipc::{Bus, Ipc, RawSubscriber};
 use crate::typed::{DropCounter, FramePublisher, FrameSubscriber, Publisher, Subscriber};
 
-/// What woke the event loop.
+/// What woke the event loop. `K` names the service's inputs: a small enum of its own
+/// (`enum In { Pose, Path }`), paired with each subscriber in [`Node::run`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Event {
-    /// The input at this index of the slice given to [`Node::run`] has data.
-    Input(usize),
+pub enum Event<K> {
+    /// The input named `K` has data.
+    Input(K),
     /// The periodic tick given to [`Node::run`] is due.
     Tick,
 }
@@ -159,7 +160,7 @@ impl Node {
     /// malformed is an error naming the file.
     /// Overrides in `VNAV_CONFIG_SET` (a TOML inline table, see
     /// [`crate::config::OVERRIDES_ENV`]) are merged over the file.
-    pub fn config<T: DeserializeOwned + Default>(&self) -> Result<T> {
+    pub fn config<T: DeserializeOwned + Default>(&self) -> anyhow::Result<T> {
         let over = std::env::var(crate::config::OVERRIDES_ENV).ok();
         crate::config::load_with_overrides(self.config_path.as_deref(), over.as_deref())
     }
@@ -201,34 +202,34 @@ impl Node {
         }
     }
 
-    /// The event loop. Sleeps until one of `inputs` is woken (`Event::Input(i)`
-    /// with `i` its index in `inputs`), `tick` is due (`Event::Tick`), or
+    /// The event loop. Sleeps until one of `inputs` is woken (`Event::Input(name)`
+    /// with `name` the key it is paired with in `inputs`), `tick` is due (`Event::Tick`), or
     /// SIGINT/SIGTERM arrives (returns). Publishes the heartbeat every second.
     /// An error from `on_event` is logged in one line, shown in the
     /// heartbeat's `last_error`, and the loop carries on: a bad input never
     /// stops a service.
-    pub fn run<F>(&mut self, inputs: &[&dyn Input], tick: Option<Duration>, mut on_event: F) -> Result<()>
+    pub fn run<K, F>(&mut self, inputs: &[(K, &dyn Input)], tick: Option<Duration>, mut on_event: F) -> Result<()>
     where
-        F: FnMut(Event, &mut Status) -> Result<Flow>,
+        K: Copy,
+        F: FnMut(Event<K>, &mut Status) -> anyhow::Result<Flow>,
     {
         let waitset = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Ipc>()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .context("creating the wait set")?;
+            .map_err(|source| BusError::CreateWaitSet { source })?;
         let mut guards = Vec::with_capacity(inputs.len());
-        for input in inputs {
+        for (_, input) in inputs {
             let g = waitset
                 .attach_notification(input.raw_input().listener())
-                .map_err(|e| anyhow::anyhow!("{e:?}"))
-                .with_context(|| format!("attaching {}", input.raw_input().spec().name))?;
+                .map_err(|source| BusError::Attach { topic: Some(input.raw_input().spec().name.to_string()), source })?;
             guards.push(g);
         }
-        let heartbeat = waitset.attach_interval(Duration::from_secs(1)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let timer = |source| BusError::Attach { topic: None, source };
+        let heartbeat = waitset.attach_interval(Duration::from_secs(1)).map_err(timer)?;
         // Quiet publishers still hand their history to late joiners.
-        let maintenance = waitset.attach_interval(Duration::from_millis(100)).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let maintenance = waitset.attach_interval(Duration::from_millis(100)).map_err(timer)?;
         let ticker = match tick {
-            Some(t) => Some(waitset.attach_interval(t).map_err(|e| anyhow::anyhow!("{e:?}"))?),
+            Some(t) => Some(waitset.attach_interval(t).map_err(timer)?),
             None => None,
         };
 
@@ -240,9 +241,9 @@ impl Node {
         let mut events = 0u64;
         let mut period_start = Instant::now();
         let mut stop = false;
-        let mut fatal: Option<anyhow::Error> = None;
+        let mut fatal: Option<BusError> = None;
 
-        let mut dispatch = |ev: Event, status: &mut Status, events: &mut u64| -> bool {
+        let mut dispatch = |ev: Event<K>, status: &mut Status, events: &mut u64| -> bool {
             *events += 1;
             match on_event(ev, status) {
                 Ok(Flow::Continue) => true,
@@ -256,7 +257,7 @@ impl Node {
         };
 
         for i in pending.drain(..) {
-            if !dispatch(Event::Input(i), &mut self.status, &mut events) {
+            if !dispatch(Event::Input(inputs[i].0), &mut self.status, &mut events) {
                 stop = true;
             }
         }
@@ -269,7 +270,7 @@ impl Node {
                 |id| {
                     for (i, g) in guards.iter().enumerate() {
                         if id.has_event_from(g) {
-                            inputs[i].raw_input().drain_wakeups();
+                            inputs[i].1.raw_input().drain_wakeups();
                             woken.push(i);
                         }
                     }
@@ -295,20 +296,20 @@ impl Node {
                 }
                 Ok(_) => {}
                 Err(e) => {
-                    fatal = Some(anyhow::anyhow!("wait set failed: {e:?}"));
+                    fatal = Some(BusError::WaitSet { source: e });
                     break;
                 }
             }
             if due_maintenance {
                 // Samples that came without a wake-up (a state topic's history for a late joiner).
-                for (i, input) in inputs.iter().enumerate() {
+                for (i, (_, input)) in inputs.iter().enumerate() {
                     if !woken.contains(&i) && input.raw_input().has_samples() {
                         woken.push(i);
                     }
                 }
             }
             for i in woken {
-                if !dispatch(Event::Input(i), &mut self.status, &mut events) {
+                if !dispatch(Event::Input(inputs[i].0), &mut self.status, &mut events) {
                     stop = true;
                 }
             }

@@ -11,11 +11,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::Result;
 use vnav_schemas::frame::{FrameHeader, PIXEL_OFFSET, decode_frame, write_frame_prefix};
 use vnav_schemas::{DecodeError, Envelope, Frame, Message, Topic};
 
 use crate::clock::{LogLimiter, monotonic_ns};
+use crate::error::Result;
 use crate::ipc::{Bus, RawPublisher, RawSample, RawSubscriber};
 
 /// Counts messages dropped because they did not decode.

@@ -1,4 +1,4 @@
-//! A camera's calibration in OpenCV's calibration YAML layout (SPEC "Conventions"):
+//! A camera's calibration in OpenCV's calibration YAML layout:
 //! `image_width`, `image_height`, `camera_matrix` (3×3, K of Eq. B.2) and
 //! `distortion_coefficients` (k1 k2 p1 p2 k3 of Eq. B.4, OpenCV order), read and written
 //! through OpenCV's own `FileStorage` (in memory), so whatever OpenCV or the simulator

@@ -1,5 +1,4 @@
-//! vnav-camera: camera ingest (SPEC "Camera ingest", issue 3 item 6) and camera calibration
-//! (Appendix B.2, issue 3 item 8).
+//! vnav-camera: camera ingest and camera calibration (Appendix B.2).
 //!
 //! Modules, one job each:
 //! - [`image`]: the 8-bit gray/BGR image the sources yield (OpenCV Mat ↔ packed bytes, PNG);
@@ -18,7 +17,7 @@
 //! The binary `vnav-camera` (src/main.rs) wires a source to `camera/down/frame` or
 //! `camera/front/frame`.
 //!
-//! Decisions where the seed and SPEC are silent (what a user of a real drone expects):
+//! Decisions where the seed is silent (what a user of a real drone expects):
 //! - Exposure stamps: a camera's are the driver's buffer time on CLOCK_MONOTONIC (see
 //!   [`source`]); a file's recorded stamps are shifted onto the monotonic clock at the
 //!   first frame (`t₀ + (s − s₀)`), keeping recorded intervals whatever the pacing

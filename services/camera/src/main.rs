@@ -147,7 +147,8 @@ fn main() -> Result<()> {
         ended_at: None,
         fatal: None,
     };
-    let inputs: Vec<&dyn Input> = consumers.iter().map(|c| c.input()).collect();
+    // The consumers are a list from the config: each input is named by its index in it.
+    let inputs: Vec<(usize, &dyn Input)> = consumers.iter().map(|c| c.input()).enumerate().collect();
     node.run(&inputs, Some(Duration::from_millis(1)), |event, _status| {
         if let Event::Input(i) = event {
             for seq in consumers[i].drain()? {

@@ -1,4 +1,4 @@
-//! Frame sources (SPEC "Camera ingest"): a V4L2 camera through OpenCV videoio, a video file
+//! Frame sources: a V4L2 camera through OpenCV videoio, a video file
 //! through OpenCV `VideoCapture`, and an image folder in the EuRoC layout. Each is an
 //! iterator of `Result<SourceFrame, SourceError>`: a frame that cannot be read or decoded
 //! is one `Err` item (the caller logs it and goes on; the next item is the next frame),

@@ -6,7 +6,9 @@
 //! chosen membership ranges), [`waypoint`] (follower), [`avoidance`],
 //! [`pid`], and [`Controller`], the step the service runs at 50 Hz.
 //! [`yaw`]: the yaw-rate → yaw-angle set-point integrator the service uses,
-//! because the bus's `Nav.yaw` is an angle (see services/controller/src/main.rs).
+//! because the bus's `Nav.yaw` is an angle. [`service`]: the `vnav-controller`
+//! service between the bus and [`Controller`] (pose freshness, mission commands,
+//! replanning, checkpoints), without I/O.
 //!
 //! Output [`Nav`] = Nav(φ, θ, ψ, ϑ) of Algorithm 5: **roll φ and pitch θ are
 //! attitude set-points (rad, FRD: pitch − flies forward, roll + to the
@@ -51,6 +53,7 @@
 pub mod avoidance;
 pub mod fuzzy;
 pub mod pid;
+pub mod service;
 pub mod tables;
 pub mod waypoint;
 pub mod yaw;

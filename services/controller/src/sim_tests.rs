@@ -28,7 +28,7 @@ impl Plant {
         let tau = 0.15;
         self.roll += (n.roll - self.roll) * dt / tau;
         self.pitch += (n.pitch - self.pitch) * dt / tau;
-        self.yaw = waypoint::wrap_angle(self.yaw + n.yaw_rate * dt);
+        self.yaw = vnav_common::angle::wrap_pi(self.yaw + n.yaw_rate * dt);
         let (af, ar) = (-G * self.pitch.tan(), G * self.roll.tan());
         let (s, c) = self.yaw.sin_cos();
         let a = [af * c - ar * s, af * s + ar * c];

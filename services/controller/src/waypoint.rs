@@ -3,6 +3,7 @@
 //! switching, skipping a missed waypoint (Fig. 5.19b), landing after the last.
 
 use serde::{Deserialize, Serialize};
+use vnav_common::angle::wrap_pi;
 
 /// A reference waypoint in world NED metres, ψ in rad.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -76,17 +77,8 @@ impl Default for Tolerance {
 
 impl Tolerance {
     pub fn yaw_band(&self, psi_ref: f64) -> f64 {
-        (self.yaw_fraction * wrap_angle(psi_ref).abs()).max(self.yaw_min_rad)
+        (self.yaw_fraction * wrap_pi(psi_ref).abs()).max(self.yaw_min_rad)
     }
-}
-
-/// Angle wrapped to (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let mut r = a.rem_euclid(std::f64::consts::TAU);
-    if r > std::f64::consts::PI {
-        r -= std::f64::consts::TAU;
-    }
-    r
 }
 
 /// Eq. 5.6: rotate the displacement (dx, dy) by ψ.
@@ -169,7 +161,7 @@ pub struct FollowerPose {
 /// Raw errors to `wp` in the heading frame (Eq. 5.5-5.6).
 pub fn raw_error(wp: &Waypoint, pose: &FollowerPose) -> PoseError {
     let (x, y) = to_local(wp.x - pose.position[0], wp.y - pose.position[1], -pose.yaw);
-    PoseError { x, y, z: pose.position[2] - wp.z, psi: wrap_angle(wp.psi - pose.yaw) }
+    PoseError { x, y, z: pose.position[2] - wp.z, psi: wrap_pi(wp.psi - pose.yaw) }
 }
 
 /// Eq. 5.7: inside the 25 cm circle, the altitude band and ±10 % of ψ.

@@ -8,7 +8,7 @@
 //! heading yet the set-point is `None`: the caller must send "hold the
 //! current heading" (hover), never an invented angle.
 
-use crate::waypoint::wrap_angle;
+use vnav_common::angle::wrap_pi;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct YawIntegrator {
@@ -35,8 +35,8 @@ impl YawIntegrator {
         let base = self.setpoint.unwrap_or(measured);
         let rate = if rate.is_finite() { rate } else { 0.0 };
         let want = base + rate * dt.max(0.0);
-        let lead = wrap_angle(want - measured).clamp(-self.max_lead_rad, self.max_lead_rad);
-        let sp = wrap_angle(measured + lead);
+        let lead = wrap_pi(want - measured).clamp(-self.max_lead_rad, self.max_lead_rad);
+        let sp = wrap_pi(measured + lead);
         self.setpoint = Some(sp);
         sp
     }
@@ -68,6 +68,6 @@ mod tests {
         let mut y = YawIntegrator::new(0.5);
         y.step(3.1, 0.0, 0.02);
         let sp = y.step(3.1, 1.0, 0.1);
-        assert!((sp - wrap_angle(3.2)).abs() < 1e-9 && sp < 0.0);
+        assert!((sp - wrap_pi(3.2)).abs() < 1e-9 && sp < 0.0);
     }
 }

@@ -49,25 +49,6 @@ impl DecodeStats {
 /// A decoded message with the header it came with.
 pub type Received = (MavHeader, MavMessage);
 
-/// Reads a 32-byte signing key: the raw 32 bytes, or 64 hex digits (whitespace ignored).
-pub fn parse_signing_key(bytes: &[u8]) -> Result<[u8; 32], crate::GatewayError> {
-    let bad = |why: &str| crate::GatewayError::SigningKey(why.to_string());
-    if bytes.len() == 32 {
-        let mut k = [0u8; 32];
-        k.copy_from_slice(bytes);
-        return Ok(k);
-    }
-    let text: String = String::from_utf8_lossy(bytes).chars().filter(|c| !c.is_whitespace()).collect();
-    if text.len() != 64 {
-        return Err(bad("expected 32 raw bytes or 64 hex digits"));
-    }
-    let mut k = [0u8; 32];
-    for (i, k) in k.iter_mut().enumerate() {
-        *k = u8::from_str_radix(&text[2 * i..2 * i + 2], 16).map_err(|_| bad("not hexadecimal"))?;
-    }
-    Ok(k)
-}
-
 pub struct Decoder {
     buf: Vec<u8>,
     signing: Option<SigningData>,
@@ -125,8 +106,8 @@ impl Decoder {
     }
 
     /// `datagram`: the buffer is all there will be, so a candidate that would need more bytes
-    /// is junk, and the frames behind it are still looked for (found by fuzzing: a stray STX
-    /// whose length byte points past the end used to hide every frame after it).
+    /// is junk, and the frames behind it are still looked for (else a stray STX whose length
+    /// byte points past the end would hide every frame after it).
     fn drain(&mut self, datagram: bool) -> Vec<Received> {
         let mut out = Vec::new();
         let mut pos = 0usize;
@@ -339,10 +320,15 @@ mod tests {
 
     #[test]
     fn signing_keys_parse_from_raw_or_hex() {
-        assert_eq!(parse_signing_key(&[3u8; 32]).unwrap(), [3u8; 32]);
+        // The gateway reads its key with `vnav_common::signing`; its errors become GatewayError's.
+        use vnav_common::signing::parse;
+        assert_eq!(parse(&[3u8; 32]).unwrap(), [3u8; 32]);
         let hex = "0a".repeat(32) + "\n";
-        assert_eq!(parse_signing_key(hex.as_bytes()).unwrap(), [10u8; 32]);
-        assert!(parse_signing_key(b"short").is_err());
-        assert!(parse_signing_key("zz".repeat(32).as_bytes()).is_err());
+        assert_eq!(parse(hex.as_bytes()).unwrap(), [10u8; 32]);
+        assert!(parse(b"short").is_err());
+        assert!(parse("zz".repeat(32).as_bytes()).is_err());
+        let e = crate::GatewayError::from(parse(b"short").unwrap_err());
+        assert!(matches!(e, crate::GatewayError::SigningKey(vnav_common::signing::SigningKeyError::Length)));
+        assert_eq!(e.to_string(), "signing key: expected 32 raw bytes or 64 hex digits");
     }
 }

@@ -1,4 +1,4 @@
-//! Fuzzing of the gateway's MAVLink input (issue 5, Tests): the bytes that come from the
+//! Fuzzing of the gateway's MAVLink input: the bytes that come from the
 //! autopilot through [`Decoder`] into [`Gateway::on_mavlink`]. Arbitrary bytes, valid frames
 //! with flipped bits, truncated, from foreign systems, with bad signatures: no panic, nothing
 //! wrong gets through, and every rejection is counted. Case counts keep each property well

@@ -1,4 +1,4 @@
-//! vnav's vehicle gateway (SPEC "Vehicle gateway"): MAVLink 2 between the bus and a PX4 or
+//! vnav's vehicle gateway: MAVLink 2 between the bus and a PX4 or
 //! ArduPilot copter autopilot (or the simulator, which speaks PX4's dialect).
 //!
 //! Modules (protocol logic without I/O, except [`transport`]):
@@ -121,8 +121,9 @@ pub enum GatewayError {
     Config(String),
     #[error("MAVLink address {0}")]
     Address(String),
-    #[error("signing key: {0}")]
-    SigningKey(String),
+    /// The signing key file (`signing_key_path`) does not read or parse.
+    #[error(transparent)]
+    SigningKey(#[from] vnav_common::signing::SigningKeyError),
     #[error("cannot open {what}: {source}")]
     Io {
         what: String,

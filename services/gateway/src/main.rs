@@ -7,24 +7,31 @@
 use anyhow::{Context, Result};
 use std::time::Duration;
 use vnav_bus::clock::monotonic_ns;
+use vnav_bus::node::Input;
 use vnav_bus::{Event, Flow, Node};
-use vnav_gateway::codec::parse_signing_key;
 use vnav_gateway::transport::{Link, flush, pump};
-use vnav_gateway::{Gateway, GatewayConfig, Level, Output};
+use vnav_gateway::{Gateway, GatewayConfig, GatewayError, Level, Output};
 use vnav_schemas::{ServiceState, topics};
 
 /// `vehicle/state` goes out on new telemetry, and at least this often (link status).
 const STATE_MAX_GAP_NS: u64 = 200_000_000;
+
+/// The service's inputs.
+#[derive(Clone, Copy)]
+enum In {
+    Command,
+    Pose,
+    Mission,
+    Plan,
+    GroundLink,
+}
 
 fn main() -> Result<()> {
     let mut node = Node::init("gateway")?;
     let cfg: GatewayConfig = node.config()?;
     cfg.validate()?;
     let key = match &cfg.signing_key_path {
-        Some(p) => {
-            let bytes = std::fs::read(p).with_context(|| format!("reading the signing key {p}"))?;
-            Some(parse_signing_key(&bytes)?)
-        }
+        Some(p) => Some(vnav_common::signing::load(std::path::Path::new(p)).map_err(GatewayError::from)?),
         None => None,
     };
     let mut link = Link::open(
@@ -57,31 +64,33 @@ fn main() -> Result<()> {
     let mut last_state_ns = 0u64;
     let mut last_stats_log = monotonic_ns();
 
-    node.run(&[&commands, &poses, &missions, &plans, &ground_link], Some(Duration::from_millis(10)), |event, status| {
+    let inputs: [(In, &dyn Input); 5] =
+        [(In::Command, &commands), (In::Pose, &poses), (In::Mission, &missions), (In::Plan, &plans), (In::GroundLink, &ground_link)];
+    node.run(&inputs, Some(Duration::from_millis(10)), |event, status| {
         let now = monotonic_ns();
         let mut out = Output::default();
         match event {
-            Event::Input(0) => {
+            Event::Input(In::Command) => {
                 while let Some(c) = commands.recv()? {
                     gw.on_command(now, &c, &mut out);
                 }
             }
-            Event::Input(1) => {
+            Event::Input(In::Pose) => {
                 while let Some(p) = poses.recv()? {
                     gw.on_pose(now, &p, &mut out);
                 }
             }
-            Event::Input(2) => {
+            Event::Input(In::Mission) => {
                 while let Some(m) = missions.recv()? {
                     gw.on_mission(now, &m, &mut out);
                 }
             }
-            Event::Input(3) => {
+            Event::Input(In::Plan) => {
                 while let Some(p) = plans.recv()? {
                     gw.on_plan(&p);
                 }
             }
-            Event::Input(4) => {
+            Event::Input(In::GroundLink) => {
                 while let Some(g) = ground_link.recv()? {
                     gw.on_ground_link(now, &g, &mut out);
                 }
@@ -93,7 +102,6 @@ fn main() -> Result<()> {
                     last_state_ns = now;
                 }
             }
-            Event::Input(_) => {}
         }
         flush(&mut link, &mut out);
         if let Some(w) = latency_log.as_mut()
@@ -122,5 +130,6 @@ fn main() -> Result<()> {
             tracing::info!("phase {:?}, {:?}, {:?}", gw.phase(), gw.stats(), link.stats());
         }
         Ok(Flow::Continue)
-    })
+    })?;
+    Ok(())
 }

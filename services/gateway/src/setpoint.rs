@@ -29,7 +29,7 @@ use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask as Atm, MavFrame, MavMessage, PositionTargetTypemask as Ptm, SET_ATTITUDE_TARGET_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use std::f64::consts::PI;
+use vnav_common::angle::wrap_pi;
 use vnav_schemas::Nav;
 
 /// tilt(φ, θ) = acos(cos φ cos θ).
@@ -53,14 +53,6 @@ pub fn clamp_tilt(roll: f64, pitch: f64, max: f64) -> (f64, f64) {
         }
     }
     (lo * roll, lo * pitch)
-}
-
-pub fn wrap_pi(a: f64) -> f64 {
-    let mut a = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if a <= -PI {
-        a += 2.0 * PI;
-    }
-    a
 }
 
 /// The next ψ sent when moving from `sent` towards `target` at ≤ `max_rate` for `dt`.
@@ -268,6 +260,7 @@ impl Shaper {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol

@@ -1,4 +1,4 @@
-//! Freshness of the controller's command stream (SPEC "Vehicle gateway" safety).
+//! Freshness of the controller's command stream (a safety rule of the gateway).
 //!
 //! A command is fresh for `stale_ms` (200 ms) after the gateway received it. Then:
 //! `Follow` (fresh) → `Hover` (stale) → `Land` (none for `land_after_ms`). Before the first

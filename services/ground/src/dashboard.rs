@@ -415,7 +415,7 @@ mod tests {
     fn a_topic_heard_before_the_first_link_report_is_not_in_the_snapshot_link_table() {
         let mut d = dash();
         d.on_message("vo/pose", &encode(&VoPose::default(), 0), 0).unwrap();
-        // A browser that connects now: no null rows (the page read null.age_ms).
+        // A browser that connects now: no null rows (the page would read null.age_ms).
         let s = d.snapshot();
         assert!(s["link"].as_object().is_some_and(|l| l.values().all(|r| !r.is_null())), "{}", s["link"]);
         assert!(s["link"].get("vo/pose").is_none());

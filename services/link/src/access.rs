@@ -2,7 +2,7 @@
 //! name of its certificate, made by `deploy/certs/make-certs.sh`), the topics it may publish to
 //! this host and the topics it may read from this host. Turned into zenoh's own ACL
 //! (`access_control`, subjects by `cert_common_names`, default deny), so the check happens in
-//! zenoh's routing before a sample reaches the bridge (issue 5, link security).
+//! zenoh's routing before a sample reaches the bridge.
 //!
 //! Each grant is two halves, because zenoh routes a sample only to a peer that declared a
 //! matching subscriber:

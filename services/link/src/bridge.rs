@@ -168,7 +168,8 @@ fn export_loop(node: &mut Node, sessions: &[zenoh::Session], vehicle: &str, expo
             let paths = Paths::declare(sessions, vehicle, &spec, &export)?;
             outlets.push(Outlet { export, spec, paths, last_sent: None });
         }
-        let inputs: Vec<&dyn Input> = subs.iter().map(|s| s as &dyn Input).collect();
+        // The exported topics are a list: each input is named by its index in `subs`/`outlets`.
+        let inputs: Vec<(usize, &dyn Input)> = subs.iter().enumerate().map(|(i, s)| (i, s as &dyn Input)).collect();
         let mut rediscover = false;
         let mut limiter = LogLimiter::new(Duration::from_secs(5));
         node.run(&inputs, Some(Duration::from_secs(2)), |ev, _status| {
@@ -316,7 +317,7 @@ fn import_loop(
             publishers.insert(topic.to_string(), bus.raw_publisher(&spec)?);
         }
         if let Err(e) = publishers[topic].publish_bytes(&checked) {
-            drop_one(topic, &e);
+            drop_one(topic, &e.into());
         }
     }
     Ok(())

@@ -2,7 +2,7 @@
 //! config made from it. Multicast scouting is always off: nothing may leave
 //! the host unless an explicit endpoint says so.
 //!
-//! The secured link (issue 5): `[link.tls]` gives this host's identity (a certificate
+//! The secured link: `[link.tls]` gives this host's identity (a certificate
 //! of our CA, `deploy/certs/make-certs.sh`) and turns on mutual TLS: every endpoint must then
 //! be `tls/`, and a peer without a certificate of the same CA cannot connect at all.
 //! `[link.access.<identity>]` tables say what each identity may publish to / read from this

@@ -1,5 +1,5 @@
-//! The frontal camera's intrinsics from its calibration file (SPEC
-//! "Conventions": OpenCV's calibration YAML, `camera_matrix`,
+//! The frontal camera's intrinsics from its calibration file (OpenCV's
+//! calibration YAML, `camera_matrix`,
 //! `distortion_coefficients`, `image_width`, `image_height`). Parsed from a
 //! string with OpenCV's own `FileStorage` (no file I/O here).
 //!

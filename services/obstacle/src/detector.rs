@@ -103,8 +103,7 @@ pub struct ObstacleConfig {
     /// Half width and half height (m) of what must not be struck: the
     /// controller's safety envelope, its `uav_width_m` / `uav_height_m`
     /// halved (AR.Drone 2.0, 0.52 × 0.13 m) plus Eq. 5.11's `margin_m`
-    /// (0.2 m) each side. With the bare body (0.26 × 0.065 m, before session
-    /// 8) a crown hanging 10-20 cm above the body was no obstacle until the
+    /// (0.2 m) each side. With the bare body (0.26 × 0.065 m) a crown hanging 10-20 cm above the body was no obstacle until the
     /// trunk below it was 1 s away, when the crown was already within 0.2-0.4
     /// m of the envelope (`vnav bench obstacle`, hover at 0.5-0.8 m/s).
     pub path_half_size_m: [f64; 2],

@@ -2,7 +2,7 @@
 //! Algorithm 3, Sec. 4.1.1) and the brute-force matcher with the distance
 //! ratio filter (Algorithm 4, `MatchSymKeypoints`, Eq. 4.1).
 //!
-//! Speed (issue 8: ≤ 10 ms per 640×360 frame on one core). OpenCV's SIFT
+//! Speed (the budget: ≤ 10 ms per 640×360 frame on one core). OpenCV's SIFT
 //! doubles its input before building the pyramid, so its cost follows the
 //! pixel count. Three measures keep it in budget:
 //! - only the ROI is copied and described (≈ 34 % of the pixels at 62°/92°);

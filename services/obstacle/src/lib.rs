@@ -17,7 +17,7 @@
 //! (very close 1.5/2). Its thresholds only hold at the seed's speed: a
 //! surface expanding by `s` over `Δt` at closing speed `v` is
 //! `Z = v·Δt/(s − 1)` away, and ratio(C) = s² ≥ 1.7 at 120 ms means
-//! `Z ≤ 0.39·v`: at 0.5-1 m/s it fires at 20-40 cm, too late (issue 8).
+//! `Z ≤ 0.39·v`: at 0.5-1 m/s it fires at 20-40 cm, too late.
 //!
 //! [`Rule::SpeedAdaptive`] (default) keeps Eq. 4.7 and changes three things:
 //! - **Interval from the speed.** `Δt = D·(√1.7 − 1)/v` with the detection
@@ -45,7 +45,7 @@
 //!   fastest-expanding surface that passes is the obstacle. A tree crown the
 //!   vehicle passes under, an object passing beside, a near object sliding
 //!   across the view in sideways flight expand about a point off them.
-//! - **Through the lens** (`undistort`, session 4). The keypoints are
+//! - **Through the lens** (`undistort`). The keypoints are
 //!   undistorted with the calibration's distortion coefficients before the
 //!   surface fit, Eq. 4.2-4.7 and the path gate ([`lens`]): the barrel lens
 //!   hid 4-8 % of the expansion excess, so Eq. 4.7 fired at about 0.9 of the
@@ -58,12 +58,7 @@
 //!   as old is compared too, with thresholds for its age (the same distance):
 //!   an independent second chance when the first reference was poor.
 //!
-//! Session 5 full run (undistorted, `bench-results/s5-full.*`): 98.4 % of 880
-//! textured approaches first detected in the window (persons, boxes, walls 100 %,
-//! pillars 99.5 %, trees 93.5 %: crowns just above the body band detected at about
-//! 1 s to contact of the crown, 1.2-1.3 s of the trunk), 0 false alarms in 30.7
-//! min. Boxes wearing a night photograph (black sky) are low-texture and now
-//! scored like the textureless walls: they were all 16 box misses of session 4.
+//! The benchmark figures (`vnav bench obstacle`) are in `services/bench/results/README.md`.
 //!
 //! Both rules equalise the ROI with CLAHE (clip limit 2, 4 × 2 tiles) before
 //! SIFT ([`FeatureParams::clahe_clip`], 0 turns it off). SIFT's contrast
@@ -74,20 +69,7 @@
 //! outdoor hover approaches from 50 % to 83-100 % per type, with the
 //! textureless walls still all "cannot see" (the clip limit bounds the gain,
 //! and so the noise amplification, on flat surfaces), for about 0.5 ms a frame.
-//! Full run (1000 encounters, 160 negatives of 4 s, seed 1, release, load
-//! average 8-11 on 2 shared cores): 96.6 % of 900 textured approaches first
-//! detected in the window (persons 100 %, pillars and walls 99 %, boxes and
-//! trees 93 %: boxes outdoors missed, tree crowns fire early in hover), all 100
-//! textureless walls "cannot see", 1 false alarm in 10.7 min (sideways
-//! flight), CPU per frame p50 9.1 ms / p99 23.2 ms with the ROI, 24.4 / 45.6 ms
-//! with the whole image.
-//! With the path gate and the second reference (session 3), scoring the
-//! distance to the part of the obstacle in the vehicle's path (a tree crown
-//! hanging into the body's height band is the obstacle; one above it is not),
-//! the first 200 of those encounters: 98.9 % of 180 textured (person, box,
-//! pillar 100 %, tree 97.5 %, wall 95 %; the two failures a tree at 1.2003 s
-//! to contact and a wall in outdoor hover at 0.6 m/s), 20/20 textureless
-//! "cannot see", CPU p50 8.3 ms at load ~20 (`bench-results/`).
+//! The full runs with these rules are in `services/bench/results/README.md`.
 //!
 //! ## Decisions where the seed is silent
 //!

@@ -20,9 +20,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Deserialize;
+use vnav_bus::node::Input;
 use vnav_bus::{Event, Flow, Node, clock::monotonic_ns};
 use vnav_obstacle::{CameraIntrinsics, Detection, ObstacleConfig, ObstacleDetector, intrinsics_from_yaml};
-use vnav_schemas::{FrameHeader, PixelFormat, topics};
+use vnav_schemas::frame::{LumaWeights, to_gray};
+use vnav_schemas::{PixelFormat, topics};
 use vnav_schemas::messages::{FreeZones, ObstacleState, OuterPoints, Stamp, VehicleState, VoPose, VoStatus};
 
 #[derive(Debug, Clone, Deserialize)]
@@ -96,22 +98,12 @@ fn to_state(seq: u64, frame_seq: u64, d: &Detection, cam: &CameraIntrinsics) -> 
     }
 }
 
-/// BT.601 luma of a packed 3-channel row set, into `out` (tightly packed).
-fn to_gray(h: &FrameHeader, pixels: &[u8], out: &mut Vec<u8>) -> Result<()> {
-    let (w, ht, stride) = (h.width as usize, h.height as usize, h.stride as usize);
-    let (r, b) = match h.format {
-        PixelFormat::Bgr8 => (2, 0),
-        PixelFormat::Rgb8 => (0, 2),
-        f => bail!("cannot convert {f:?} frames to gray"),
-    };
-    out.resize(w * ht, 0);
-    for y in 0..ht {
-        let row = &pixels[y * stride..y * stride + 3 * w];
-        for (o, p) in out[y * w..(y + 1) * w].iter_mut().zip(row.chunks_exact(3)) {
-            *o = ((77 * p[r] as u32 + 150 * p[1] as u32 + 29 * p[b] as u32 + 128) >> 8) as u8;
-        }
-    }
-    Ok(())
+/// The service's inputs.
+#[derive(Clone, Copy)]
+enum In {
+    Frame,
+    State,
+    Pose,
 }
 
 fn main() -> Result<()> {
@@ -145,9 +137,9 @@ fn main() -> Result<()> {
     let mut gray = Vec::new();
     let mut seq = 0u64;
 
-    node.run(&[&frames, &states, &poses], None, |event, _status| {
+    node.run(&[(In::Frame, &frames as &dyn Input), (In::State, &states), (In::Pose, &poses)], None, |event, _status| {
         match event {
-            Event::Input(0) => {
+            Event::Input(In::Frame) => {
                 let Some(f) = frames.latest()? else { return Ok(Flow::Continue) };
                 let h = *f.header();
                 let (w, ht) = (h.width, h.height);
@@ -160,7 +152,7 @@ fn main() -> Result<()> {
                 let (pixels, stride): (&[u8], usize) = match h.format {
                     PixelFormat::Gray8 => (f.pixels(), h.stride as usize),
                     _ => {
-                        to_gray(&h, f.pixels(), &mut gray)?;
+                        to_gray(&h, f.pixels(), LumaWeights::BT601_Q8, &mut gray)?;
                         (gray.as_slice(), w as usize)
                     }
                 };
@@ -170,12 +162,12 @@ fn main() -> Result<()> {
                     out.publish(&to_state(seq, h.seq, &d, &camera))?;
                 }
             }
-            Event::Input(1) => {
+            Event::Input(In::State) => {
                 while let Some(s) = states.recv()? {
                     speed.set(forward_speed_from_state(&s));
                 }
             }
-            Event::Input(2) => {
+            Event::Input(In::Pose) => {
                 while let Some(p) = poses.recv()? {
                     let p: VoPose = p;
                     // Body-frame u is along the frontal camera's axis. A
@@ -185,10 +177,11 @@ fn main() -> Result<()> {
                     }
                 }
             }
-            _ => {}
+            Event::Tick => {}
         }
         Ok(Flow::Continue)
-    })
+    })?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -207,9 +200,9 @@ mod tests {
 
     #[test]
     fn bgr_to_gray_uses_bt601_weights() {
-        let h = FrameHeader::raw(0, 0, vnav_schemas::CameraId::Front, PixelFormat::Bgr8, 2, 1);
+        let h = vnav_schemas::FrameHeader::raw(0, 0, vnav_schemas::CameraId::Front, PixelFormat::Bgr8, 2, 1);
         let mut g = Vec::new();
-        to_gray(&h, &[255, 0, 0, 0, 0, 255], &mut g).unwrap();
+        to_gray(&h, &[255, 0, 0, 0, 0, 255], LumaWeights::BT601_Q8, &mut g).unwrap();
         assert_eq!(g, vec![29, 77]); // pure blue, pure red
     }
 }

@@ -2,8 +2,8 @@
 //!
 //! Not in the seed. The seed builds its hull from every growing match, so
 //! background keypoints (whose size grew by noise) and wrong matches inside
-//! or around the obstacle pull ratio(C) towards 1 or inflate it at random
-//! (issue 8). A surface approaching the camera (or approached by it) maps its
+//! or around the obstacle pull ratio(C) towards 1 or inflate it at random.
+//! A surface approaching the camera (or approached by it) maps its
 //! image points about the focus of expansion `e` by one scale factor:
 //! `p₂ − e = s (p₁ − e)`, i.e. `p₂ = s·p₁ + t` with `t = (1 − s)·e`; its
 //! keypoint sizes grow by the same `s`. A small camera rotation during the
@@ -47,10 +47,10 @@ pub struct SurfaceParams {
 
 impl Default for SurfaceParams {
     fn default() -> Self {
-        // Session 8: tolerances 3 px + 20 % → 2 px + 10 % of the flow, 8 → 6
-        // points, 3 → 5 surfaces, so a tree's crown (nearer, expanding
+        // Tolerances 2 px + 10 % of the flow (not 3 px + 20 %), 6 points (not
+        // 8), 5 surfaces (not 3), so a tree's crown (nearer, expanding
         // faster) comes out apart from its trunk instead of inside the trunk's
-        // model (`vnav bench obstacle`: services/obstacle/bench-results/README.md, s8).
+        // model (`vnav bench obstacle`: services/bench/results/README.md, obstacle s8).
         Self {
             pos_tol_px: 2.0,
             flow_rel_tol: 0.1,

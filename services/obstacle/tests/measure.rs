@@ -256,8 +256,8 @@ fn profile() {
     let roi = diagonal_fov_roi(&cam, 62.0).unwrap();
     println!("roi {roi:?}, opencv threads {}", opencv::core::get_num_threads().unwrap());
     opencv::core::set_num_threads(1).unwrap();
-    // Reference: plain SIFT detection on a full 640×480 frame (NOTES-deps:
-    // 37-39 ms idle here), to scale the figures below by the machine's load.
+    // Reference: plain SIFT detection on a full 640×480 frame (37-39 ms on
+    // an idle machine), to scale the figures below by the machine's load.
     {
         use opencv::core::{KeyPoint, Size, Vector};
         let mut big = opencv::core::Mat::default();

@@ -4,7 +4,9 @@
 //!   unknown and safety-boundary cells (Fig. 5.1), 1 m safety distance by default.
 //! - [`sa`]: simulated annealing, the seed's planner (Eq. 5.1-5.3).
 //! - [`optimal`]: Theta*, the yardstick and a selectable planner.
-//! - [`Planner`]: the step the service wires to the bus: map + request → [`Path`].
+//! - [`Planner`]: one planning step with state: map + request → [`Path`].
+//! - [`service`]: the `vnav-planner` service without the bus: missions, detections and
+//!   poses in, `planner/path` out ([`service::PlannerService`]).
 //!
 //! Decisions where the seed is silent:
 //! - Map axes: map x = north, map y = east (world NED); see [`map`].
@@ -26,6 +28,7 @@
 pub mod map;
 pub mod optimal;
 pub mod sa;
+pub mod service;
 
 mod grid;
 
@@ -47,6 +50,16 @@ pub enum PlannerKind {
     Sa,
     /// Theta* any-angle search.
     Optimal,
+}
+
+impl PlannerKind {
+    /// The name in configs and in `planner/path`: `sa` or `optimal`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sa => "sa",
+            Self::Optimal => "optimal",
+        }
+    }
 }
 
 impl std::str::FromStr for PlannerKind {

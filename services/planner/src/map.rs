@@ -1,8 +1,8 @@
 //! Occupancy grid in the ROS map_server layout (YAML + PGM), with the free,
 //! occupied and safety-boundary cells of Fig. 5.1.
 //!
-//! Axes: the map's x axis is **north** and its y axis is **east** (world NED,
-//! SPEC "Conventions"); the map has no z. ROS puts image row 0 at the *top*,
+//! Axes: the map's x axis is **north** and its y axis is **east** (world NED);
+//! the map has no z. ROS puts image row 0 at the *top*,
 //! i.e. at the largest map y, so image row `r` is grid row `iy = height-1-r`
 //! and image column `c` is grid column `ix = c`. Viewed as a picture the PGM
 //! therefore shows north to the right and east upwards.
@@ -473,7 +473,6 @@ impl OccupancyGrid {
     }
 }
 
-/// Parse and validate the map YAML.
 /// Checks a mission against its map before anything flies: the start (when given; else the
 /// vehicle's position, which the caller passes if it knows it), every intermediate waypoint
 /// and the goal must be inside the map and on free cells (see
@@ -493,6 +492,7 @@ pub fn validate_mission(map: &OccupancyGrid, start: Option<[f64; 2]>, waypoints:
     Ok(())
 }
 
+/// Parse and validate the map YAML.
 pub fn parse_yaml(yaml: &str) -> Result<MapMetadata, MapError> {
     let meta: MapMetadata = serde_yaml_ng::from_str(yaml).map_err(|e| MapError::Yaml(e.to_string()))?;
     validate_metadata(&meta)?;

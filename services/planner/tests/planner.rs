@@ -326,7 +326,8 @@ fn supercover_blocks_corner_cutting() {
     assert!(!m.segment_clear_grid([0.5, 2.5], [3.5, 2.5])); // leaves the map
 }
 
-/// Release-build measurement for the target (run with
+/// Release-build measurement of SA's length ratio to Theta* and its planning time on
+/// random 50 × 50 maps (run with
 /// `cargo test --release -p vnav-planner -- --ignored --nocapture`).
 #[test]
 #[ignore]
@@ -346,9 +347,13 @@ fn measure_50x50() {
     }
     ratios.sort_by(f64::total_cmp);
     times.sort_by(f64::total_cmp);
+    let rank = vnav_common::stats::rounded_rank_sorted;
     eprintln!(
         "ratio min {:.4} median {:.4} max {:.4}; time p50 {:.1} ms p99 {:.1} ms",
         ratios[0],
-        ratios[50], ratios[99], times[50], times[98]
+        rank(&ratios, 0.5),
+        ratios[99],
+        rank(&times, 0.5),
+        rank(&times, 0.99)
     );
 }

@@ -26,6 +26,7 @@
 
 use crate::quad::{Mixer, QuadState, quaternion_from_euler};
 use crate::vehicle::{GRAVITY, Vehicle, VehicleError};
+use vnav_common::angle::wrap_pi;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -1029,14 +1030,6 @@ fn attitude_from_thrust_axis(z_b: &Vector3<f64>, yaw: f64) -> UnitQuaternion<f64
     let x_b = y_b.cross(z_b);
     let r = Matrix3::from_columns(&[x_b, y_b, *z_b]);
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r))
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    let mut x = (a + std::f64::consts::PI) % std::f64::consts::TAU;
-    if x < 0.0 {
-        x += std::f64::consts::TAU;
-    }
-    x - std::f64::consts::PI
 }
 
 fn same_yaw(a: &OffboardSetpoint, b: &OffboardSetpoint) -> bool {

@@ -1,4 +1,4 @@
-//! vnav-sim: the simulator that stands in for the drone (SPEC "Simulator").
+//! vnav-sim: the simulator that stands in for the drone.
 //!
 //! * [`quad`]: the quadcopter of Appendix A (plus/cross mixers A.11/A.12, c_T ω², c_Q ω²,
 //!   first-order motors, gyroscopic torques A.13/A.14, state equations A.18-A.30, RK4, ground).
@@ -9,8 +9,9 @@
 //! * [`render`]: the cameras.
 //! * [`scenario`]: scenario files (world, vehicle, cameras, clock, mission) for the `vnav-sim`
 //!   binary; its module docs give the format, the binary's (`src/main.rs`) the clocks.
+//! * [`lockstep`]: the lock-step clock's answer protocol, without I/O.
 //!
-//! Conventions (SPEC): world NED, body FRD, radians, Euler Z-Y-X (φ, θ, ψ), time in ns.
+//! Conventions (the whole project's): world NED, body FRD, radians, Euler Z-Y-X (φ, θ, ψ), time in ns.
 //! The seed's body frame is z-up; `quad`'s docs list every sign that changes.
 //!
 //! Decisions where the seed is silent:
@@ -22,6 +23,7 @@
 //! * a start above the ground spawns the vehicle armed and hovering in Hold;
 //! * determinism: one `u64` seed, one ChaCha8 stream per noise source.
 pub mod autopilot;
+pub mod lockstep;
 pub mod mav;
 pub mod quad;
 pub mod render;

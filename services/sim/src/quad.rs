@@ -2,7 +2,7 @@
 //!
 //! # Frames and the sign changes from the seed
 //! The seed draws its body frame with z up (Fig. A.2, A.15: thrust along +z). vnav uses body FRD
-//! (x forward, y right, z down) and world NED (SPEC "Conventions"), which is the seed frame turned
+//! (x forward, y right, z down) and world NED (the project's conventions), which is the seed frame turned
 //! 180° about x. The physical vehicle and its motor numbering are kept, so in FRD:
 //!
 //! * plus (Fig. A.2): motor 1 front, 2 left, 3 back, 4 right (motors numbered counter-clockwise
@@ -241,7 +241,7 @@ impl QuadState {
         euler_from_quaternion(&self.attitude)
     }
 
-    /// Altitude = −z (SPEC).
+    /// Altitude = −z (NED).
     pub fn altitude(&self) -> f64 {
         -self.position.z
     }

@@ -1,6 +1,7 @@
 //! Scenario files (`deploy/scenarios/*.toml`): everything one simulated flight needs, in one
-//! TOML document, parsed here without I/O ([`Scenario::from_toml_str`]); the `vnav-sim`
-//! binary reads the file and the textures.
+//! TOML document. [`Scenario::from_toml_str`] parses without I/O; [`load`] reads a file and
+//! [`Scenario::vehicle`] its airframe (a preset or a vehicle file), as the `vnav-sim` binary,
+//! `vnav sim export` and `vnav fly` all do.
 //!
 //! ```toml
 //! [scenario]
@@ -44,6 +45,8 @@
 //! through its waypoints (take-off and landing not counted), as the seed's figures count the
 //! flown track.
 
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -51,12 +54,28 @@ use crate::render::{CameraConfig, World};
 use crate::sim::SimConfig;
 use crate::vehicle::Vehicle;
 
+/// A scenario error; the file variants name the path and keep the cause as their source.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
     #[error("scenario does not parse: {0}")]
     Toml(String),
     #[error("scenario is invalid: {0}")]
     Invalid(String),
+    #[error("cannot read scenario {}", path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    /// A scenario file that does not parse or validate.
+    #[error("bad scenario {}", path.display())]
+    File { path: PathBuf, source: Box<ScenarioError> },
+    #[error("cannot read vehicle file {}", path.display())]
+    ReadVehicle { path: PathBuf, source: std::io::Error },
+    #[error("bad vehicle file {}", path.display())]
+    Vehicle { path: PathBuf, source: crate::vehicle::VehicleError },
+}
+
+/// Reads, parses and validates the scenario file at `path`.
+pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+    Scenario::from_toml_str(&text).map_err(|e| ScenarioError::File { path: path.to_path_buf(), source: Box::new(e) })
 }
 
 /// Header of the file.
@@ -312,6 +331,23 @@ impl Scenario {
         Ok(())
     }
 
+    /// The airframe: the preset, or the `[vehicle] file` read and parsed (a relative path is
+    /// relative to the working directory, the repository root for the launcher's services).
+    pub fn vehicle(&self) -> Result<Vehicle, ScenarioError> {
+        self.vehicle_in(Path::new(""))
+    }
+
+    /// [`Scenario::vehicle`] with a relative `[vehicle] file` taken relative to `root` (the
+    /// repository root) instead of the working directory.
+    pub fn vehicle_in(&self, root: &Path) -> Result<Vehicle, ScenarioError> {
+        if let Some(v) = self.vehicle.preset_vehicle()? {
+            return Ok(v);
+        }
+        let path = root.join(self.vehicle.file.as_deref().unwrap_or_default());
+        let text = std::fs::read_to_string(&path).map_err(|source| ScenarioError::ReadVehicle { path: path.clone(), source })?;
+        Vehicle::from_toml_str(&text).map_err(|source| ScenarioError::Vehicle { path, source })
+    }
+
     /// The downward camera's configuration (the preset when the file has none), `None` when
     /// disabled. Its seed derives from the scenario's unless the file set one.
     pub fn down_camera(&self) -> Option<CameraConfig> {
@@ -413,5 +449,44 @@ mod tests {
         let bad = MINI.replace("mode = \"lockstep\"", "mode = \"lockstep\"\ntimeout_s = 0.0");
         assert!(matches!(Scenario::from_toml_str(&bad), Err(ScenarioError::Invalid(_))));
         assert!("lockstep".parse::<ClockMode>().is_ok() && "slow".parse::<ClockMode>().is_err());
+    }
+
+    #[test]
+    fn loads_files_and_vehicle_files() {
+        use std::error::Error as _;
+        let dir = std::env::temp_dir().join(format!("vnav-scenario-test-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("presets")).unwrap();
+        let path = dir.join("mini.toml");
+        std::fs::write(&path, MINI).unwrap();
+        let s = load(&path).unwrap();
+        assert_eq!(s.scenario.name, "mini");
+        assert_eq!(s.vehicle().unwrap().name, Vehicle::f450().name);
+
+        let missing = dir.join("none.toml");
+        let e = load(&missing).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Read { path, .. } if *path == missing));
+        assert!(e.to_string().contains("none.toml"));
+        std::fs::write(dir.join("bad.toml"), MINI.replace("preset = \"f450\"", "preset = \"jumbo\"")).unwrap();
+        let e = load(&dir.join("bad.toml")).unwrap_err();
+        assert!(e.to_string().contains("bad.toml"), "{e}");
+        assert!(matches!(&e, ScenarioError::File { source, .. } if matches!(**source, ScenarioError::Invalid(_))));
+        assert!(e.source().unwrap().to_string().contains("jumbo"));
+
+        // A vehicle file, relative to the root given (or the working directory).
+        let mut heavy = Vehicle::ar_drone();
+        heavy.mass *= 1.5;
+        std::fs::write(dir.join("presets/heavy.toml"), heavy.to_toml_string()).unwrap();
+        let text = MINI.replace("preset = \"f450\"", "file = \"presets/heavy.toml\"");
+        let s = Scenario::from_toml_str(&text).unwrap();
+        assert_eq!(s.vehicle_in(&dir).unwrap(), heavy);
+        let abs = MINI.replace("preset = \"f450\"", &format!("file = {:?}", dir.join("presets/heavy.toml").display().to_string()));
+        assert_eq!(Scenario::from_toml_str(&abs).unwrap().vehicle().unwrap(), heavy);
+        let gone = Scenario::from_toml_str(&MINI.replace("preset = \"f450\"", "file = \"presets/gone.toml\"")).unwrap();
+        assert!(matches!(gone.vehicle_in(&dir), Err(ScenarioError::ReadVehicle { .. })));
+        std::fs::write(dir.join("presets/broken.toml"), "mass = -1\n").unwrap();
+        let broken = Scenario::from_toml_str(&MINI.replace("preset = \"f450\"", "file = \"presets/broken.toml\"")).unwrap();
+        let e = broken.vehicle_in(&dir).unwrap_err();
+        assert!(matches!(&e, ScenarioError::Vehicle { .. }) && e.to_string().contains("broken.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,9 +1,8 @@
-//! The renderer against frames it rendered before its session-2 changes (issue 3):
-//! `tests/data/*.png` are 320x240 frames of the timing world (`vnav_sim::render::timing`) on
-//! an ideal sensor, rendered when every pixel of an obstacle rectangle tried every visible
-//! part in turn (now the parts sweep a row's spans one after the other, `render/raycast.rs`,
-//! and the spans are found by bisection on the row's rays). A changed renderer must still
-//! draw the same picture: within 1 grey level per pixel on average, with the obstacles where
+//! The renderer against reference frames: `tests/data/*.png` are 320x240 frames of the timing
+//! world (`vnav_sim::render::timing`) on an ideal sensor, rendered by the plain per-pixel
+//! search (every pixel of an obstacle rectangle tries every visible part in turn), which the
+//! span sweep of `render/raycast.rs` must reproduce. A changed renderer must still draw the
+//! same picture: within 1 grey level per pixel on average, with the obstacles where
 //! they were (few values far off).
 
 use std::path::Path;

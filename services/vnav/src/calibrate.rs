@@ -4,10 +4,31 @@
 //! `image_width`, `image_height`, `rms_reprojection_error`, …): the format the simulator
 //! writes for its cameras and VO reads.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use vnav_camera::calibration::{Board, calibrate, load_images};
+
+/// `vnav calibrate`: camera intrinsics and distortion from chessboard images (Appendix B.2),
+/// as OpenCV YAML.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Image folders, globs (`shots/left*.jpg`) or files.
+    #[arg(required = true)]
+    pub images: Vec<String>,
+    /// Inner corners COLSxROWS.
+    #[arg(long, default_value = "9x6")]
+    pub board: String,
+    /// Square size (m).
+    #[arg(long, default_value_t = 0.025)]
+    pub square: f64,
+    #[arg(short, long, default_value = "calib.yaml")]
+    pub output: PathBuf,
+}
+
+pub fn main(a: &Args) -> Result<()> {
+    run(&a.images, &a.board, a.square, &a.output)
+}
 
 pub fn run(inputs: &[String], board: &str, square_m: f64, output: &Path) -> Result<()> {
     let board = Board::parse(board, square_m)?;

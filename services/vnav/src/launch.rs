@@ -182,7 +182,7 @@ fn spawn(spec: &ServiceSpec, base: &Path, vehicle: &str, restarts: u32) -> Resul
 }
 
 /// `{ a = 1, b = { c = "x" } }` without the braces: one line for an environment variable.
-pub(crate) fn inline_table(t: &toml::Table) -> String {
+pub fn inline_table(t: &toml::Table) -> String {
     t.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
 }
 
@@ -205,6 +205,23 @@ pub fn project_root(deploy_file: &Path) -> PathBuf {
         }
     }
     abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// `vnav launch`: start, watch and restart the services of a deploy file.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    pub deploy: PathBuf,
+    /// Stop after this many seconds (default: until Ctrl-C or a finishing service ends).
+    #[arg(long = "for")]
+    pub for_secs: Option<f64>,
+}
+
+/// `vnav launch`; exits 1 when the finishing service failed.
+pub fn main(a: &Args) -> Result<()> {
+    if !launch(&a.deploy, a.for_secs.map(Duration::from_secs_f64))? {
+        std::process::exit(1);
+    }
+    Ok(())
 }
 
 /// Runs a deploy file until SIGINT/SIGTERM, until a `finish` service exits,

@@ -10,7 +10,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -22,6 +22,43 @@ use vnav_bus::{Event, Flow, Node};
 use vnav_schemas::topics;
 
 pub const ENCODING: &str = "vnav-envelope";
+
+/// `vnav record`: record topics to an MCAP file.
+#[derive(clap::Args, Debug)]
+pub struct RecordArgs {
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Topics (default: every topic on this host).
+    pub topics: Vec<String>,
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// `vnav replay`: publish a recording back into the bus.
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    pub file: PathBuf,
+    /// Speed factor against recorded pace.
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// As fast as subscribers take.
+    #[arg(long)]
+    pub fast: bool,
+    /// Only these topics.
+    #[arg(long)]
+    pub topic: Vec<String>,
+}
+
+pub fn record_main(vehicle: &str, a: &RecordArgs) -> Result<()> {
+    record(vehicle, &a.output, &a.topics, a.duration.map(Duration::from_secs_f64))?;
+    Ok(())
+}
+
+pub fn replay_main(vehicle: &str, a: &ReplayArgs) -> Result<()> {
+    let pace = if a.fast { Pace::AsFastAsTaken } else { Pace::Scaled(a.rate) };
+    replay(vehicle, &a.file, pace, &a.topic)?;
+    Ok(())
+}
 
 /// Records `topic_names` (or every topic on the host when empty) until
 /// SIGINT/SIGTERM or `duration`. Returns the number of messages written.
@@ -57,7 +94,8 @@ pub fn record(vehicle: &str, out: &Path, topic_names: &[String], duration: Optio
     let started = Instant::now();
     let mut count = 0u64;
     let mut seq: HashMap<u16, u32> = HashMap::new();
-    let inputs: Vec<&dyn Input> = subs.iter().map(|s| s as &dyn Input).collect();
+    // A dynamic list of topics: each input is named by its index in `subs`.
+    let inputs: Vec<(usize, &dyn Input)> = subs.iter().enumerate().map(|(i, s)| (i, s as &dyn Input)).collect();
     let mut write_err = None;
     node.run(&inputs, Some(Duration::from_millis(100)), |ev, _| {
         if let Event::Input(i) = ev {

@@ -34,7 +34,6 @@ use vnav_camera::image::{Image, PixelFormat};
 use vnav_sim::autopilot::{NavMode, OffboardSetpoint, PositionTarget, YawTarget};
 use vnav_sim::render::{BodyPose, CameraConfig, CameraRenderer, DownCamera, FrontCamera, Scene};
 use vnav_sim::scenario::Scenario;
-use vnav_sim::vehicle::Vehicle;
 use vnav_sim::{Sim, TruePose};
 
 /// Which camera to export.
@@ -81,22 +80,6 @@ const SETTLED_M: f64 = 0.15;
 const APPROACH_TIMEOUT_S: f64 = 30.0;
 /// Hover after the last waypoint (s).
 const TAIL_S: f64 = 2.0;
-
-pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read scenario {}", path.display()))?;
-    Scenario::from_toml_str(&text).with_context(|| format!("bad scenario {}", path.display()))
-}
-
-fn load_vehicle(s: &Scenario) -> Result<Vehicle> {
-    match s.vehicle.preset_vehicle()? {
-        Some(v) => Ok(v),
-        None => {
-            let f = s.vehicle.file.as_deref().unwrap_or_default();
-            let text = std::fs::read_to_string(f).with_context(|| format!("cannot read vehicle file {f}"))?;
-            Ok(Vehicle::from_toml_str(&text).with_context(|| format!("bad vehicle file {f}"))?)
-        }
-    }
-}
 
 /// The carrot on the mission polyline: position and velocity at time `t` after the start of
 /// the path, and the heading of the leg it is on.
@@ -148,7 +131,7 @@ pub fn export(scenario: &Scenario, folder: &Path, opts: &ExportOptions) -> Resul
         bail!("the scenario has no [mission] waypoints to fly");
     }
     let seed = scenario.scenario.seed;
-    let vehicle = load_vehicle(&scenario)?;
+    let vehicle = scenario.vehicle()?;
     let mut sim = Sim::new(vehicle, scenario.sim.clone(), seed).context("simulation config")?;
     let assets = opts.assets.clone().unwrap_or_else(vnav_sim::render::asset_dir);
     let base_scene = Arc::new(Scene::from_world(&scenario.world, &assets).with_context(|| format!("world (textures in {})", assets.display()))?);
@@ -312,9 +295,40 @@ pub fn export(scenario: &Scenario, folder: &Path, opts: &ExportOptions) -> Resul
     Ok(ExportSummary { frames, imu_rows, sim_seconds, flown_m: flown, mission_m: follower.length(), mission_complete: complete })
 }
 
-/// The CLI entry.
+/// `vnav sim …`: simulator tools without the bus.
+#[derive(clap::Subcommand, Debug)]
+pub enum SimCmd {
+    /// Fly a scenario lock-step and write it as an EuRoC sequence (camera, IMU, ground truth, calibration).
+    Export(ExportArgs),
+}
+
+/// `vnav sim export`.
+#[derive(clap::Args, Debug)]
+pub struct ExportArgs {
+    pub scenario: PathBuf,
+    pub folder: PathBuf,
+    #[arg(long, value_enum, default_value = "down")]
+    pub camera: ExportCamera,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Stop after this much simulated time (s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Texture folder (default services/sim/assets).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+}
+
+pub fn main(cmd: SimCmd) -> Result<()> {
+    match cmd {
+        SimCmd::Export(a) => run(&a.scenario, &a.folder, &ExportOptions { camera: a.camera, seed: a.seed, max_duration_s: a.duration, assets: a.assets }),
+    }
+}
+
+/// `vnav sim export SCENARIO FOLDER`: export, and one line on what was written.
 pub fn run(scenario: &Path, folder: &Path, opts: &ExportOptions) -> Result<()> {
-    let s = load_scenario(scenario)?;
+    let s = vnav_sim::scenario::load(scenario)?;
     let started = std::time::Instant::now();
     let r = export(&s, folder, opts)?;
     let wall = started.elapsed().as_secs_f64();

@@ -9,6 +9,55 @@ use anyhow::{Context, Result};
 use vnav_bus::clock::monotonic_ns;
 use vnav_schemas::{Envelope, topics};
 
+/// `vnav topic …`: attach read-only to topics, here or across the link.
+#[derive(clap::Subcommand, Debug)]
+pub enum TopicCmd {
+    /// Topics that exist (local) or are flowing (remote).
+    List {
+        #[command(flatten)]
+        remote: Remote,
+        #[arg(long, default_value_t = 2.0)]
+        window: f64,
+    },
+    /// Print messages.
+    Echo {
+        topic: String,
+        #[command(flatten)]
+        remote: Remote,
+        #[arg(short = 'n', long)]
+        count: Option<u64>,
+    },
+    /// Message rate.
+    Hz {
+        topic: String,
+        #[command(flatten)]
+        remote: Remote,
+        #[arg(long, default_value_t = 1.0)]
+        window: f64,
+        #[arg(short = 'n', long)]
+        reports: Option<u64>,
+    },
+    /// Bandwidth.
+    Bw {
+        topic: String,
+        #[command(flatten)]
+        remote: Remote,
+        #[arg(long, default_value_t = 1.0)]
+        window: f64,
+        #[arg(short = 'n', long)]
+        reports: Option<u64>,
+    },
+}
+
+pub fn main(v: &str, cmd: &TopicCmd) -> Result<()> {
+    match cmd {
+        TopicCmd::List { remote, window } => list(v, remote, Duration::from_secs_f64(*window)),
+        TopicCmd::Echo { topic, remote, count } => echo(v, topic, remote, *count),
+        TopicCmd::Hz { topic, remote, window, reports } => rate(v, topic, remote, Duration::from_secs_f64(*window), false, *reports),
+        TopicCmd::Bw { topic, remote, window, reports } => rate(v, topic, remote, Duration::from_secs_f64(*window), true, *reports),
+    }
+}
+
 /// Across the link: `--remote ENDPOINT…` (a plain link) and/or `--link-config FILE` (a
 /// `[link]` file, e.g. deploy/link/secure-monitor.toml: mutual TLS with the monitor's
 /// identity; its `connect` endpoints unless `--remote` names others). Neither: this host.

@@ -3,7 +3,7 @@
 //!
 //! `R_xyz = R_x(φ) R_y(θ) R_z(ψ)` (Eq. 3.26) with the frame-rotation
 //! matrices of Eq. 3.25; it is the direction-cosine matrix that takes NED
-//! world vectors into the FRD body frame (MAVLink's convention, SPEC).
+//! world vectors into the FRD body frame (MAVLink's convention).
 
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
@@ -70,16 +70,8 @@ pub fn euler_from_rotation(r: &Matrix3<f64>) -> Euler {
     Euler::new(phi, theta, psi)
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_pi(a: f64) -> f64 {
-    let mut x = a % std::f64::consts::TAU;
-    if x > std::f64::consts::PI {
-        x -= std::f64::consts::TAU;
-    } else if x <= -std::f64::consts::PI {
-        x += std::f64::consts::TAU;
-    }
-    x
-}
+/// Angles wrapped to (−π, π] (here for the crates that took it from the VO).
+pub use vnav_common::angle::wrap_pi;
 
 #[cfg(test)]
 mod tests {

@@ -28,7 +28,7 @@
 //!
 //! World = local NED, metres, the ground plane 𝒫 at z = 0 and the origin on
 //! the ground below the first frame, so the vehicle starts at (0, 0, −ζ)
-//! and altitude = −z (SPEC). Body FRD. Camera = OpenCV axes (x right,
+//! and altitude = −z. Body FRD. Camera = OpenCV axes (x right,
 //! y down the image, z optical axis). The mounting `R_cb` is a parameter
 //! ([`homography::Mounting`]); the default is a downward camera with the top
 //! of the image towards the nose: camera x = body y, camera y = −body x,
@@ -139,38 +139,10 @@
 //!   ([`metrics`] without alignment: the VO's world is the simulator's).
 //! * [`Mode`] names the presets (`seed | keyframe | fused | fast | fast_sift | fast_fused`).
 
-//! ## Measured on the simulator's rendered flights (`vnav bench vo`, release,
-//! 640×480, AR.Drone-like camera with lens distortion and sensor noise;
-//! machine loaded by other builds, load average 6-12 on 2 cores, so times
-//! are upper bounds; `services/vo/bench-results/`)
+//! ## Measured
 //!
-//! | flight | config | final % | ATE m |
-//! |---|---|---|---|
-//! | rectangle 120 m | fast_fused | 0.105 | 0.105 |
-//! | square_wave 136 m | seed / keyframe / fused | 1.02 / 3.77 / 0.030 | 0.53 / 1.94 / 0.082 |
-//! | square_wave | fast / fast_fused | 7.46 / 0.221 | 4.65 / 0.091 |
-//! | random 144 m | fast_fused | 0.177 | 0.180 |
-//! | indoor 39 m | fast_fused | 0.160 | 0.051 |
-//!
-//! fast_fused per frame, indoor flight, one core: 640×480 p50 10.9 ms,
-//! p99 60 ms (load ≈ 6-8); 320×240 p50 5.3 ms, p99 17.6 ms.
-
-//! ## Measured (release, `tests/bench.rs`, 150-frame synthetic 6 m flight
-//! at 30 Hz over gravel, 2.0-2.4 m, 40° yaw; machine loaded by other builds,
-//! load average ≈ 5 on 2 cores, so absolute times are pessimistic)
-//!
-//! | 640×480 | p50 ms | p99 ms | ATE m | final % |
-//! |---|---|---|---|---|
-//! | seed | 164 | 260 | 0.0057 | 0.16 |
-//! | keyframe | 135 | 252 | 0.0026 | 0.05 |
-//! | fused | 110 | 186 | 0.0017 | 0.02 |
-//! | fast | 3.9 | 20.5 | 0.0027 | 0.09 |
-//! | fast_sift | 3.6 | 42.5 | 0.0086 | 0.23 |
-//!
-//! Stage costs under the same load: SIFT full frame 113 ms (37-39 ms idle
-//! per NOTES-deps), SIFT at half size 36 ms, FREAK 1000 keypoints 6-7 ms,
-//! symmetric matching 900×900 9-21 ms, LK 400 points 4.7 ms, pyramid
-//! 0.6-1.2 ms, illumination 0.25 ms, frame checks 0.2 ms.
+//! The figures of `vnav bench vo` and of `tests/bench.rs` (accuracy and time per frame of
+//! each configuration) are in `services/bench/results/README.md`.
 
 pub mod attitude;
 pub mod camera;

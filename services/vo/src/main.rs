@@ -8,11 +8,20 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use opencv::core::Mat;
 use opencv::prelude::*;
+use vnav_bus::node::Input;
 use vnav_bus::{Event, Flow, Node};
 use vnav_schemas::messages::{Euler as MsgEuler, Stamp, VoPose, VoQuality, VoStatus as MsgStatus};
+use vnav_schemas::frame::{LumaWeights, to_gray};
 use vnav_schemas::{PixelFormat, topics};
 use vnav_vo::service::{ServiceConfig, StateSample, VoService};
 use vnav_vo::{CameraModel, GrayImage, VoStatus};
+
+/// The service's inputs.
+#[derive(Clone, Copy)]
+enum In {
+    Frame,
+    State,
+}
 
 fn main() -> Result<()> {
     let mut node = Node::init("vo")?;
@@ -41,11 +50,12 @@ fn main() -> Result<()> {
         seq = last.stamp.seq;
         tracing::info!("restart {}: resuming from the last pose {:?} (seq {seq})", node.restarts(), last.position);
     }
-    let mut gray = Mat::default();
+    // Converted frames: raw colour to gray bytes, JPEG decoded by OpenCV.
+    let (mut gray, mut decoded) = (Vec::new(), Mat::default());
     let mut last_reason = None;
-    node.run(&[&frames, &state], None, |event, _status| {
+    node.run(&[(In::Frame, &frames as &dyn Input), (In::State, &state)], None, |event, _status| {
         match event {
-            Event::Input(0) => {
+            Event::Input(In::Frame) => {
                 // Every frame in order (the subscriber buffer holds at most two):
                 // chaining homographies needs consecutive frames, and a replay
                 // "as fast as subscribers take" then gives the recorded trajectory.
@@ -55,10 +65,15 @@ fn main() -> Result<()> {
                 let (w, hh, stride) = (h.width as usize, h.height as usize, h.stride as usize);
                 let (est, note) = match h.format {
                     PixelFormat::Gray8 => service.on_frame(&GrayImage::new(f.pixels(), w, hh, stride)?, h.stamp_ns)?,
-                    other => {
-                        to_gray(other, f.pixels(), w, hh, stride, &mut gray)?;
-                        let data = gray.data_bytes()?;
-                        service.on_frame(&GrayImage::packed(data, gray.cols() as usize, gray.rows() as usize)?, h.stamp_ns)?
+                    PixelFormat::Bgr8 | PixelFormat::Rgb8 => {
+                        // OpenCV's BGR2GRAY rounding, so a colour camera gives the VO the same luma.
+                        to_gray(&h, f.pixels(), LumaWeights::BT601_Q15, &mut gray)?;
+                        service.on_frame(&GrayImage::packed(&gray, w, hh)?, h.stamp_ns)?
+                    }
+                    PixelFormat::Jpeg => {
+                        decode_jpeg(f.pixels(), &mut decoded)?;
+                        let data = decoded.data_bytes()?;
+                        service.on_frame(&GrayImage::packed(data, decoded.cols() as usize, decoded.rows() as usize)?, h.stamp_ns)?
                     }
                 };
                 if let Some(n) = note {
@@ -99,7 +114,7 @@ fn main() -> Result<()> {
                 }
                 }
             }
-            Event::Input(1) => {
+            Event::Input(In::State) => {
                 while let Some(s) = state.recv()? {
                     let a = s.attitude;
                     service.on_state(&StateSample {
@@ -110,36 +125,53 @@ fn main() -> Result<()> {
                     });
                 }
             }
-            _ => {}
+            Event::Tick => {}
         }
         Ok(Flow::Continue)
-    })
+    })?;
+    Ok(())
 }
 
-/// Colour or JPEG frames to 8-bit gray (the VO works on luma).
-fn to_gray(format: PixelFormat, px: &[u8], w: usize, h: usize, stride: usize, out: &mut Mat) -> Result<()> {
-    use opencv::{imgcodecs, imgproc};
-    match format {
-        PixelFormat::Jpeg => {
-            let buf = opencv::core::Vector::<u8>::from_slice(px);
-            *out = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)?;
-            if out.empty() {
-                bail!("JPEG frame does not decode");
-            }
-        }
-        PixelFormat::Bgr8 | PixelFormat::Rgb8 => {
-            if px.len() < stride * (h.saturating_sub(1)) + 3 * w || stride < 3 * w {
-                bail!("colour frame {w}×{h} stride {stride}: {} bytes", px.len());
-            }
-            let mut packed = Vec::with_capacity(3 * w * h);
-            for r in 0..h {
-                packed.extend_from_slice(&px[r * stride..r * stride + 3 * w]);
-            }
-            let m = Mat::new_rows_cols_with_data(h as i32, (3 * w) as i32, &packed)?.reshape(3, h as i32)?.try_clone()?;
-            let code = if format == PixelFormat::Bgr8 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_RGB2GRAY };
-            imgproc::cvt_color_def(&m, out, code)?;
-        }
-        PixelFormat::Gray8 => bail!("gray frames are used in place"),
+/// A JPEG frame decoded to 8-bit gray (the VO works on luma).
+fn decode_jpeg(px: &[u8], out: &mut Mat) -> Result<()> {
+    use opencv::imgcodecs;
+    let buf = opencv::core::Vector::<u8>::from_slice(px);
+    *out = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)?;
+    if out.empty() {
+        bail!("JPEG frame does not decode");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use opencv::core::Mat;
+    use opencv::imgproc;
+    use opencv::prelude::*;
+    use vnav_schemas::frame::{LumaWeights, to_gray};
+    use vnav_schemas::{CameraId, FrameHeader, PixelFormat};
+
+    /// The colour path gives the VO exactly the gray image OpenCV's `cvtColor` gave it.
+    #[test]
+    fn colour_frames_convert_as_opencv_does() {
+        let (w, h) = (257usize, 129usize);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut px: Vec<u8> = (0..3 * w * h)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 24) as u8
+            })
+            .collect();
+        px[..6].copy_from_slice(&[255, 255, 255, 0, 0, 0]);
+        for (format, code) in [(PixelFormat::Bgr8, imgproc::COLOR_BGR2GRAY), (PixelFormat::Rgb8, imgproc::COLOR_RGB2GRAY)] {
+            let m = Mat::new_rows_cols_with_data(h as i32, (3 * w) as i32, &px).unwrap().reshape(3, h as i32).unwrap().try_clone().unwrap();
+            let mut want = Mat::default();
+            imgproc::cvt_color_def(&m, &mut want, code).unwrap();
+            let mut got = Vec::new();
+            to_gray(&FrameHeader::raw(0, 0, CameraId::Down, format, w as u32, h as u32), &px, LumaWeights::BT601_Q15, &mut got).unwrap();
+            assert_eq!(got.as_slice(), want.data_bytes().unwrap(), "{format:?}");
+        }
+    }
 }

@@ -1,6 +1,7 @@
 //! Trajectory figures of the benchmark (Sec. 3.5's tables, plus ATE):
 //! distance flown, final position error (m and % of the distance), ATE RMSE,
-//! mean horizontal (xy) and vertical (z) drift, and time percentiles.
+//! mean horizontal (xy) and vertical (z) drift. Time percentiles are
+//! [`vnav_common::stats::rounded_rank`].
 //!
 //! Estimate and truth are paired samples (same instants). The lock-step
 //! simulation benchmark compares them in the common world frame as they are
@@ -96,16 +97,6 @@ pub fn trajectory_figures(est: &[[f64; 3]], truth: &[[f64; 3]], alignment: Align
     Ok(f)
 }
 
-/// The `q`-quantile (0..=1) of `values` by the nearest rank; NaN when empty.
-pub fn percentile(values: &[f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,9 +135,11 @@ mod tests {
 
     #[test]
     fn percentiles_and_bad_input() {
-        assert_eq!(percentile(&[5.0, 1.0, 3.0, 2.0, 4.0], 0.5), 3.0);
-        assert_eq!(percentile(&[5.0, 1.0, 3.0], 1.0), 5.0);
-        assert!(percentile(&[], 0.5).is_nan());
+        // The VO's time percentiles: index round((n−1)·q) of the sorted values.
+        use vnav_common::stats::rounded_rank;
+        assert_eq!(rounded_rank(&[5.0, 1.0, 3.0, 2.0, 4.0], 0.5), 3.0);
+        assert_eq!(rounded_rank(&[5.0, 1.0, 3.0], 1.0), 5.0);
+        assert!(rounded_rank(&[], 0.5).is_nan());
         assert!(trajectory_figures(&[[0.0; 3]], &[[0.0; 3]], Alignment::None).is_err());
         assert!(trajectory_figures(&[[0.0; 3]; 3], &[[0.0; 3]; 2], Alignment::None).is_err());
     }

@@ -46,7 +46,7 @@ pub struct KeyframeParams {
     /// area change at the image centre) leaves [1/max_scale, max_scale]: a climb or a descent.
     /// The overlap misses a climb (the keyframe stays wholly in view as it shrinks), and a
     /// descent reaches the estimate checks' `max_scale_change` (1.5) before the overlap falls
-    /// to 0.4; either way every frame then failed against the old keyframe until `Lost`
+    /// to 0.4; either way every frame would then fail against the old keyframe until `Lost`
     /// (a take-off's climb through 1 m, the last 0.5 m of a landing).
     pub max_scale: f64,
 }
@@ -83,10 +83,10 @@ pub struct FusionParams {
     pub yaw_weight: f64,
     /// Weight of the altitude sensor on z. Altitude error is scale error of
     /// every displacement measured from the keyframe: 0.1 per frame averages
-    /// the sonar's ≈ 1.6 cm noise over ~10 frames (0.3 before: ATE 0.095 →
-    /// 0.092 m on the rectangle with the yaw weight above; the random
-    /// flight 0.180 m with the old 0.1 / 0.3, 0.152 m with 0.02 / 0.1).
-    /// (`vnav bench vo --configs fast_fused`, session 3.)
+    /// the sonar's ≈ 1.6 cm noise over ~10 frames (ATE 0.092 m on the
+    /// rectangle with the yaw weight above, 0.095 m with 0.3; the random
+    /// flight 0.152 m with 0.02 / 0.1, 0.180 m with 0.1 / 0.3).
+    /// (`vnav bench vo --configs fast_fused`.)
     pub altitude_weight: f64,
     /// Keep the ground point on the optical axis when correcting (moves the
     /// position with the tilt correction); off = position kept.
@@ -99,7 +99,7 @@ pub struct FusionParams {
     /// (the keyframe's tilt error composed with the measured motion), and
     /// the decomposed pose's point then moves with every frame's attitude
     /// noise: on the random flight its error random-walks 3.8 mm a frame
-    /// (rms), the map's 0.4 mm (`vnav bench vo`, fast_fused, session 4:
+    /// (rms), the map's 0.4 mm (`vnav bench vo`, fast_fused:
     /// ATE rectangle 0.092 → 0.032 m, square_wave 0.096 → 0.066 m, random
     /// 0.152 → 0.092 m, indoor 0.045 → 0.044 m).
     pub point_from_map: bool,
@@ -122,7 +122,7 @@ pub enum ReferenceAnchor {
     /// since the last frame (a complementary filter with its own state).
     /// With `point_from_map`, ATE rectangle / square_wave / random / indoor
     /// 0.068 / 0.110 / 0.060 / 0.040 m against `Latest`'s 0.032 / 0.066 /
-    /// 0.092 / 0.044 m (`vnav bench vo`, fast_fused, session 4); without
+    /// 0.092 / 0.044 m (`vnav bench vo`, fast_fused); without
     /// `point_from_map` random 0.546 m.
     Keyframe,
 }
@@ -152,7 +152,7 @@ pub struct TrackingParams {
     /// predicted keyframe → frame homography, so the window follows the
     /// zoom of climbs and the rotation of yaw (with `keyframe_template`).
     /// Off: measured worse on the rectangle flight (ATE 0.159 m against
-    /// 0.092 m, `vnav bench vo`, fast_fused, session 3), where the
+    /// 0.092 m, `vnav bench vo`, fast_fused), where the
     /// translating window sees no zoom or yaw to follow.
     pub warp_window: bool,
 }
@@ -270,10 +270,10 @@ impl VoConfig {
     pub fn fast_fused() -> Self {
         let mut c = Self::fast();
         c.fusion.enabled = true;
-        // The kept ground point from the frame's homography (session 4, ATE
-        // rectangle / square_wave / random / indoor 0.092 / 0.096 / 0.152 /
-        // 0.045 m → see `FusionParams::point_from_map`; `vnav bench vo`). The SIFT
-        // presets keep session 3's fusion, which their measured figures are of.
+        // The kept ground point from the frame's homography (ATE rectangle /
+        // square_wave / random / indoor 0.092 / 0.096 / 0.152 / 0.045 m without
+        // it → see `FusionParams::point_from_map`; `vnav bench vo`). The SIFT
+        // presets keep the fusion without it, which their measured figures are of.
         c.fusion.point_from_map = true;
         c
     }

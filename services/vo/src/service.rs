@@ -70,30 +70,16 @@ impl ServiceConfig {
     }
 }
 
-fn merge(base: &mut toml::Value, over: &toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(k) {
-                    Some(bv) => merge(bv, v),
-                    None => {
-                        b.insert(k.clone(), v.clone());
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
-
 /// `preset` with the fields of `overrides` replaced (recursively).
 pub fn merge_config(preset: VoConfig, overrides: &toml::Table) -> Result<VoConfig, VoError> {
     if overrides.is_empty() {
         return Ok(preset);
     }
-    let mut v = toml::Value::try_from(&preset).map_err(|e| VoError::InvalidInput(format!("config: {e}")))?;
-    merge(&mut v, &toml::Value::Table(overrides.clone()));
-    v.try_into().map_err(|e| VoError::InvalidInput(format!("[vo]: {e}")))
+    let toml::Value::Table(mut t) = toml::Value::try_from(&preset).map_err(|e| VoError::InvalidInput(format!("config: {e}")))? else {
+        return Err(VoError::InvalidInput("config: the preset is not a table".into()));
+    };
+    vnav_common::toml_merge::merge(&mut t, overrides);
+    toml::Value::Table(t).try_into().map_err(|e| VoError::InvalidInput(format!("[vo]: {e}")))
 }
 
 /// The service's state between frames.

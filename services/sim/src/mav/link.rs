@@ -136,23 +136,6 @@ impl Dialect for CountingDialect {
     }
 }
 
-/// Reads a MAVLink 2 signing key file as the gateway does (`signing_key_path`): the raw 32
-/// bytes, or 64 hex digits (whitespace ignored). None when it is neither.
-pub fn parse_signing_key(bytes: &[u8]) -> Option<[u8; 32]> {
-    if let Ok(k) = <[u8; 32]>::try_from(bytes) {
-        return Some(k);
-    }
-    let hex: Vec<u8> = bytes.iter().copied().filter(|b| !b.is_ascii_whitespace()).collect();
-    if hex.len() != 64 {
-        return None;
-    }
-    let mut k = [0u8; 32];
-    for (k, pair) in k.iter_mut().zip(hex.chunks(2)) {
-        *k = u8::from_str_radix(std::str::from_utf8(pair).ok()?, 16).ok()?;
-    }
-    Some(k)
-}
-
 /// What [`decode_bytes`] found.
 #[derive(Debug, Clone, Default)]
 pub struct Decoded {

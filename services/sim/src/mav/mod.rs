@@ -11,7 +11,7 @@
 //! * [`link`]: a thin runner over any `mavlink` address (`udpin:…`, `udpout:…`, `tcpin:…`,
 //!   `serial:…`) that paces the simulation in real time.
 //!
-//! Decisions (PX4 v1.14 behaviour unless the seed or SPEC says otherwise):
+//! Decisions (PX4 v1.14 behaviour unless the seed says otherwise):
 //! * Identity: system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), MAV_TYPE_QUADROTOR,
 //!   MAV_AUTOPILOT_PX4. Messages are sent as MAVLink 2; MAVLink 1 frames are accepted too.
 //! * Any sender is accepted (PX4 accepts commands from any GCS): the first system that sends a

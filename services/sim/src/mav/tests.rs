@@ -2,7 +2,7 @@
 #![allow(deprecated)] // tests send the deprecated messages real tools still send
 
 use super::battery::{Battery, BatteryConfig, cell_ocv};
-use super::link::{decode_bytes, decode_bytes_signed, parse_signing_key};
+use super::link::{decode_bytes, decode_bytes_signed};
 use super::px4::Px4Mode;
 use super::server::{FORCE_MAGIC, MavServer, MavServerConfig};
 use super::setpoint::{SetpointError, attitude_target, position_target};
@@ -894,6 +894,8 @@ fn a_signed_link_takes_only_frames_signed_with_its_key() {
 
 #[test]
 fn signing_keys_are_raw_or_hex() {
+    // The key file of `signing_key_path`, read as the gateway reads it.
+    let parse_signing_key = |b: &[u8]| vnav_common::signing::parse(b).ok();
     assert_eq!(parse_signing_key(&[3u8; 32]), Some([3u8; 32]));
     assert_eq!(parse_signing_key(format!("{}\n", "0a".repeat(32)).as_bytes()), Some([10u8; 32]));
     assert_eq!(parse_signing_key(b"short"), None);

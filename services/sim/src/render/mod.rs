@@ -1,4 +1,4 @@
-//! Rendered cameras of the simulator (issue 3, item 3): the downward camera over a
+//! Rendered cameras of the simulator: the downward camera over a
 //! textured ground plane and the frontal camera with textured obstacles, both from the
 //! true pose, with the camera model of Appendix B (pinhole Eq. B.2-B.3, distortion Eq. B.4,
 //! extrinsics Eq. B.5-B.6). Pure Rust, no OpenCV, single-threaded.
@@ -10,9 +10,9 @@
 //! - [`texture`]: PNG/JPEG decoding, mirror-tiled mip pyramids, fixed-point bilinear;
 //! - [`ground`]: the per-pixel ground homography (row-incremental without distortion,
 //!   ray table with it) and the background;
-//! - [`front`]: obstacle primitives (panels, boxes, pillars, trees, walls, textureless
-//!   walls), ray intersection and shading; `raycast`: the nearest-hit search of a row's
-//!   obstacle spans, part by part;
+//! - [`obstacle`]: obstacle primitives (panels, boxes, pillars, trees, walls, textureless
+//!   walls) and their ray intersection, used by both cameras; `raycast`: the nearest-hit
+//!   search of a row's obstacle spans, part by part, and the shading of the hits;
 //! - [`effects`]: exposure gain drift, illumination gradient, vignetting, noise,
 //!   quantisation;
 //! - [`world`]: the serde world description; [`scene`]: the loaded, renderable scene;
@@ -48,8 +48,8 @@
 pub mod camera;
 pub mod distortion;
 pub mod effects;
-pub mod front;
 pub mod ground;
+pub mod obstacle;
 mod raycast;
 pub mod renderer;
 pub mod scene;
@@ -63,7 +63,7 @@ mod tests;
 pub use camera::{BodyPose, CameraMount, CameraPose, Intrinsics, PinholeCamera, RayTable};
 pub use distortion::Distortion;
 pub use effects::{FrameEffects, Photometric, PhotometricConfig};
-pub use front::{Mapping, Obstacle, Surface};
+pub use obstacle::{Mapping, Obstacle, Surface};
 pub use renderer::{CameraConfig, CameraRenderer, DownCamera, FrameStats, FrontCamera, MountConfig, PixelFormat};
 pub use scene::{Background, GroundLayer, Lighting, Scene};
 pub use texture::{MipTexture, Texture};

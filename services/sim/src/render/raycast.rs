@@ -11,9 +11,10 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::front::{Hit, PreparedShape, shade};
+use super::obstacle::{Hit, Part, PreparedShape, Surface, V3};
 use super::ground::{GroundFrame, background, ground_sample};
 use super::scene::{FrameLight, Scene};
+use super::texture::{luma, mip_level_linear};
 
 /// Obstacle in view for one frame.
 pub(crate) struct ActiveObstacle {
@@ -121,6 +122,53 @@ impl RowCaster {
                 self.hit[u] = hit;
                 self.owner[u] = owner;
             }
+        }
+    }
+}
+
+/// Shades a hit: albedo from the part's surface (bilinear, mip level from the pixel's
+/// footprint), times ambient + diffuse max(0, n·l) with `n` turned towards the camera
+/// (panels are two-sided). Returns 8.8 fixed-point channels.
+#[inline(always)]
+pub(crate) fn shade<const C: usize>(part: &Part, hit: &Hit, d: &V3, light: &FrameLight) -> [u32; C] {
+    let mut n = hit.normal;
+    let nd = n.dot(d);
+    if nd > 0.0 {
+        n = -n;
+    }
+    let l = light.ambient + light.diffuse * n.dot(&light.to_sun).max(0.0);
+    let l_fix = (l * 256.0) as u32;
+    match &part.surface {
+        Surface::Flat { rgb } => {
+            let mut o = [0u32; C];
+            if C == 1 {
+                o[0] = luma(rgb[0], rgb[1], rgb[2]) as u32 * l_fix;
+            } else {
+                for c in 0..C {
+                    o[c] = rgb[c] as u32 * l_fix;
+                }
+            }
+            o
+        }
+        Surface::Textured { texture, tint, .. } => {
+            let m = &part.map;
+            let tx = hit.s * m.su + m.ou;
+            let ty = hit.q * m.sv + m.ov;
+            // Footprint of one pixel on the surface (m): distance / (f cos incidence)
+            // = t |d|² / (f |n·d|), no square root needed.
+            let foot = hit.t * d.norm_squared() / (light.focal * nd.abs().max(1e-6));
+            let level = mip_level_linear(foot / m.texel_m, texture.max_level());
+            let mut o = [0u32; C];
+            if C == 1 {
+                let g = texture.sample_gray(level, tx, ty) as f32;
+                o[0] = (g * l * light.tint_gray(tint)) as u32;
+            } else {
+                let rgb = texture.sample_rgb(level, tx, ty);
+                for c in 0..C {
+                    o[c] = (rgb[c] as f32 * l * tint[c]) as u32;
+                }
+            }
+            o
         }
     }
 }

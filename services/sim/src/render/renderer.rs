@@ -18,7 +18,7 @@ use super::RenderError;
 use super::camera::{BodyPose, CameraMount, CameraPose, Intrinsics, PinholeCamera, RayTable};
 use super::distortion::Distortion;
 use super::effects::{Photometric, PhotometricConfig, expose};
-use super::front::{NEAR, PreparedShape};
+use super::obstacle::{NEAR, PreparedShape};
 use super::raycast::{ActiveObstacle, CastFrame, RowCaster};
 use super::ground::{GroundFrame, span_pinhole, span_table};
 use super::scene::{FrameLight, Scene};

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::RenderError;
-use super::front::{Mapping, Obstacle, Surface};
+use super::obstacle::{Mapping, Obstacle, Surface};
 use super::texture::{MipTexture, Texture};
 use super::world::{BackgroundSpec, LightingPreset, LightingSpec, ShapeSpec, World};
 

@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::Vector3;
+use vnav_common::stats::rounded_rank_sorted;
 
 use super::camera::BodyPose;
 use super::renderer::{CameraConfig, DownCamera, FrontCamera};
@@ -91,21 +92,14 @@ pub struct FrameTimes {
 }
 
 impl FrameTimes {
+    /// Percentile `p` (0..=1) of the sorted wall times: the value at rank round((n−1)·p);
+    /// NaN when empty.
     pub fn wall_p(&self, p: f64) -> f64 {
-        percentile(&self.wall_ms, p)
+        rounded_rank_sorted(&self.wall_ms, p)
     }
     pub fn cpu_p(&self, p: f64) -> f64 {
-        percentile(&self.cpu_ms, p)
+        rounded_rank_sorted(&self.cpu_ms, p)
     }
-}
-
-/// Nearest-rank percentile `p` (0..=1) of ascending `sorted`; NaN when empty.
-pub fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * p.clamp(0.0, 1.0)).round() as usize;
-    sorted[i]
 }
 
 /// Time this thread has spent on a CPU (ns): CLOCK_THREAD_CPUTIME_ID.
@@ -150,10 +144,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn percentile_is_nearest_rank() {
-        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
-        assert_eq!((percentile(&v, 0.5), percentile(&v, 0.99), percentile(&v, 0.0)), (3.0, 5.0, 1.0));
-        assert!(percentile(&[], 0.5).is_nan());
+    fn percentile_is_the_rounded_rank() {
+        let t = FrameTimes { wall_ms: vec![1.0, 2.0, 3.0, 4.0, 5.0], cpu_ms: vec![], ray_cast_pixels: 0.0 };
+        assert_eq!((t.wall_p(0.5), t.wall_p(0.99), t.wall_p(0.0)), (3.0, 5.0, 1.0));
+        assert!(t.cpu_p(0.5).is_nan());
     }
 
     #[test]

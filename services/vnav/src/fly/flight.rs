@@ -289,8 +289,8 @@ impl FlightLog {
             replans: self.plans.len().saturating_sub(1),
             vo_degraded_frames: self.vo_degraded,
             vo_lost_frames: self.vo_lost,
-            latency_ms_p50: (!self.latencies_ms.is_empty()).then(|| crate::stats::quantile(&self.latencies_ms, 0.5)),
-            latency_ms_p99: (!self.latencies_ms.is_empty()).then(|| crate::stats::quantile(&self.latencies_ms, 0.99)),
+            latency_ms_p50: (!self.latencies_ms.is_empty()).then(|| vnav_common::stats::quantile(&self.latencies_ms, 0.5)),
+            latency_ms_p99: (!self.latencies_ms.is_empty()).then(|| vnav_common::stats::quantile(&self.latencies_ms, 0.99)),
         }
     }
 }

@@ -290,7 +290,7 @@ mod tests {
     #[test]
     fn the_detector_gets_the_scenario_frontal_camera_calibration() {
         let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-        let hall = crate::sim_export::load_scenario(&root.join("deploy/scenarios/hall.toml")).unwrap();
+        let hall = vnav_sim::scenario::load(&root.join("deploy/scenarios/hall.toml")).unwrap();
         let dir = std::env::temp_dir().join(format!("vnav-front-calib-{}", std::process::id()));
         let path = write_front_calibration(&hall, &dir).unwrap().unwrap();
         let text = std::fs::read_to_string(&path).unwrap();

@@ -34,6 +34,97 @@ use crate::launch::{self, DeployFile};
 use flight::{FlightLog, Footprint, Summary};
 use mission::{FlyOptions, MissionSpec};
 
+/// `vnav fly`: fly a mission end to end in the simulated setup (deploy/missions/<m>.toml) and
+/// print how it went: distance, final error against the truth, obstacles met and avoided, time.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    pub mission: PathBuf,
+    /// Faster than real time: the simulator waits for VO, controller and gateway each frame.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Fly on the simulator's true pose instead of VO (the yardstick).
+    #[arg(long)]
+    pub truth: bool,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Where flight.svg and summary.json go (default runs/<mission>/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// UDP port of the simulator ↔ gateway MAVLink link (default: the setup's).
+    #[arg(long)]
+    pub mavlink_port: Option<u16>,
+    /// The bridge's zenoh listen port (default: the setup's; a split's: 7447).
+    #[arg(long)]
+    pub link_port: Option<u16>,
+    /// The setup instead of the mission's (with --ground: the drone's side).
+    #[arg(long)]
+    pub setup: Option<PathBuf>,
+    /// A split flight: the ground PC's deploy file, run as a second host (its own bus),
+    /// the drone's and the ground's bridges meeting over zenoh.
+    #[arg(long)]
+    pub ground: Option<PathBuf>,
+    /// With --ground: run the drone's and the ground's services in these network
+    /// namespaces (DRONE,GROUND).
+    #[arg(long)]
+    pub netns: Option<String>,
+    /// With --ground: the drone's address as the ground reaches it.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub drone_address: String,
+    /// With --ground: the ground's bridge connects here (HOST:PORT, a relay on the ground
+    /// host) instead of the drone's address.
+    #[arg(long)]
+    pub link_via: Option<String>,
+    /// With --ground: the secured link's certificates from this directory (made by
+    /// deploy/certs/make-certs.sh) instead of the link configs' runs/certs.
+    #[arg(long)]
+    pub certs: Option<PathBuf>,
+    /// Send the mission, then wait for the operator's Start (the dashboard's Start
+    /// button) instead of starting it.
+    #[arg(long)]
+    pub operator_start: bool,
+}
+
+/// `vnav fly` with the global `--vehicle` (`VNAV_VEHICLE`, or a name other than the default
+/// "sim", names the bus domain). Exits 1 on an error (one line for the operator and the
+/// dashboard's log), 2 when the flight did not succeed.
+pub fn main(global_vehicle: &str, a: Args) -> Result<()> {
+    let vehicle = std::env::var("VNAV_VEHICLE").ok().or((global_vehicle != "sim").then(|| global_vehicle.to_string()));
+    let split = match a.ground {
+        Some(ground) => Some(split::Split {
+            ground,
+            netns: a.netns.as_deref().map(split::Split::parse_netns).transpose()?,
+            drone_address: a.drone_address,
+            port: a.link_port.unwrap_or(7447),
+            via: a.link_via,
+            certs: a.certs,
+        }),
+        None if a.netns.is_some() || a.certs.is_some() => bail!("--netns and --certs need --ground (a split flight)"),
+        None => None,
+    };
+    let o = Options {
+        mission: a.mission,
+        lockstep: a.lockstep,
+        on_truth: a.truth,
+        json: a.json,
+        out: a.out,
+        mavlink_port: a.mavlink_port,
+        link_port: a.link_port,
+        vehicle,
+        setup: a.setup,
+        split,
+        operator_start: a.operator_start,
+    };
+    let s = run(&o).unwrap_or_else(|e| {
+        eprintln!("vnav fly: error: {e:#}");
+        std::process::exit(1)
+    });
+    if !s.success {
+        std::process::exit(2);
+    }
+    Ok(())
+}
+
+/// What a flight is flown with ([`Args`] resolved; `vnav bench mission` builds its own).
 pub struct Options {
     pub mission: PathBuf,
     pub lockstep: bool,
@@ -84,7 +175,7 @@ pub fn fly_mission(mission: &MissionSpec, root: &Path, o: &Options) -> Result<(S
     }
     // A split's bridges meet at the split's own endpoints.
     let link_port = if o.split.is_some() { None } else { o.link_port };
-    let scenario = crate::sim_export::load_scenario(&root.join(&mission.scenario))?;
+    let scenario = vnav_sim::scenario::load(&root.join(&mission.scenario))?;
     let front_calibration = mission::write_front_calibration(&scenario, &out_dir)?;
     let fly_opts = FlyOptions { lockstep: o.lockstep, on_truth: o.on_truth, mavlink_port: o.mavlink_port, link_port, latency_log: latency_log.clone(), front_calibration };
     let deploy = mission::derive_setup(deploy, mission, fly_opts).with_context(|| format!("setup {}", setup_path.display()))?;

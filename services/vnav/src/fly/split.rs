@@ -66,14 +66,14 @@ fn link_tls(bridge: &ServiceSpec, root: &Path) -> Result<Option<toml::Table>> {
 }
 
 /// The `[link.tls]` table of the link config at `path`, if it has one.
-pub(crate) fn link_tls_of(path: &Path) -> Result<Option<toml::Table>> {
+pub fn link_tls_of(path: &Path) -> Result<Option<toml::Table>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("the bridge's link config {}", path.display()))?;
     let file: toml::Table = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     Ok(file.get("link").and_then(|l| l.get("tls")).and_then(|t| t.as_table()).cloned())
 }
 
 /// `tls` with its three files taken from `dir`, same file names (so the same identity).
-pub(crate) fn tls_from(mut tls: toml::Table, dir: &Path) -> Result<toml::Table> {
+pub fn tls_from(mut tls: toml::Table, dir: &Path) -> Result<toml::Table> {
     for key in ["root_ca_certificate", "certificate", "private_key"] {
         let name = tls.get(key).and_then(|v| v.as_str()).and_then(|p| Path::new(p).file_name()).map(|n| n.to_owned());
         let Some(name) = name else { bail!("link.tls.{key} is missing or not a file path") };
