@@ -19,15 +19,15 @@
 //! attitude wobble.
 //!
 //! Scoring (per encounter):
-//! - the distance to the obstacle is to its nearest part inside the
-//!   controller's safety envelope flying on: the vehicle's body (0.52 × 0.13 m,
-//!   the controller's `uav_width_m` × `uav_height_m`) grown by Eq. 5.11's 20 cm
-//!   each side, what the avoidance keeps clear (the obstacle "situated in the
-//!   UAV path" of Table 4.1). For a tree whose crown hangs into that band this
-//!   is the crown, which the vehicle meets before the trunk. The same rate
-//!   scored on the bare body is printed beside it: a crown in the envelope but
-//!   above the body is then not in the path, and detecting it 1 s before it
-//!   reaches the envelope is "early";
+//! - the headline, `detection_rate_pct`, measures the distance to the obstacle's nearest
+//!   part the vehicle's bare body (0.52 × 0.13 m, the controller's `uav_width_m` ×
+//!   `uav_height_m`) would strike flying on: the obstacle "situated in the UAV path" of
+//!   Table 4.1. Beside it, `detection_rate_pct_envelope` measures it to the nearest part
+//!   inside the controller's safety envelope (the body grown by Eq. 5.11's 20 cm each side,
+//!   what the avoidance keeps clear): for a tree whose crown hangs into that band but above
+//!   the body, the crown, which the envelope meets before the body meets the trunk. Every
+//!   other rate (per type, per environment, the table, the failures) is scored on the
+//!   envelope;
 //! - textured, flight: success when the first detection happens with the
 //!   surface between 0.5 and 1.2 m (the target); earlier is "early",
 //!   none before 0.5 m "missed";

@@ -14,10 +14,11 @@ pub struct ObstacleBench {
     /// Textured obstacles per environment (Table 4.1's other axis).
     pub by_environment: BTreeMap<String, TypeFigures>,
     pub by_type: BTreeMap<String, TypeFigures>,
-    /// Textured obstacles first detected in the window (nearest part in the safety envelope).
+    /// The headline: textured obstacles first detected in the window, at the distance of
+    /// the nearest part the bare body would strike (the body path).
     pub detection_rate_pct: f64,
-    /// The same scored on the nearest part the bare body would strike.
-    pub detection_rate_pct_body_path: f64,
+    /// The same at the distance of the nearest part inside the safety envelope.
+    pub detection_rate_pct_envelope: f64,
     /// With the low-texture boxes counted as textured.
     pub detection_rate_pct_incl_low_texture_boxes: f64,
     pub elapsed_s: f64,
@@ -165,10 +166,13 @@ impl Report for ObstacleBench {
             println!("  {k:<15} {:>4} segments {:>6.0} s  alarms {:>3}", n.segments, n.seconds, n.alarms);
         }
         println!(
-            "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact, nearest part in the safety envelope): {:.1} % of {}",
+            "detection rate (textured, first detection 0.5-1.2 m / hover 0.5-1.2 s to contact, nearest part the body would strike): {:.1} % of {}",
             self.detection_rate_pct, self.textured_encounters
         );
-        println!("  scored on the nearest part the bare body would strike: {:.1} %", self.detection_rate_pct_body_path);
+        println!(
+            "  scored on the nearest part in the safety envelope (detection_rate_pct_envelope, the rates below too): {:.1} %",
+            self.detection_rate_pct_envelope
+        );
         println!(
             "  with the low-texture boxes counted as textured: {:.1} % of {}",
             self.detection_rate_pct_incl_low_texture_boxes,

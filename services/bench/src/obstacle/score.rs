@@ -118,11 +118,12 @@ pub(super) struct Timing {
 /// negative segments (kind, alarm onsets, seconds).
 pub(super) fn figures(enc: &[Encounter], neg: &[(&'static str, usize, f64)], t: &Timing) -> ObstacleBench {
     let textured: Vec<&Encounter> = enc.iter().filter(|e| e.textured()).collect();
+    // Scored on the safety envelope (every rate but the headline).
     let ok = textured.iter().filter(|e| e.success()).count();
     // The low-texture boxes counted as textured.
     let labelled: Vec<&Encounter> = enc.iter().filter(|e| e.kind != Kind::Textureless).collect();
     let ok_labelled = labelled.iter().filter(|e| e.success_as_textured()).count();
-    // Scored on the bare body instead of the safety envelope.
+    // The headline: scored on the bare body.
     let ok_body = textured.iter().filter(|e| e.success_body()).count();
     let neg_s: f64 = neg.iter().map(|n| n.2).sum();
     let alarms: usize = neg.iter().map(|n| n.1).sum();
@@ -215,10 +216,10 @@ pub(super) fn figures(enc: &[Encounter], neg: &[(&'static str, usize, f64)], t: 
         machine: String::new(),
         encounters: enc.len(),
         textured_encounters: textured.len(),
-        detection_rate_pct: pct(ok, textured.len()),
+        detection_rate_pct: pct(ok_body, textured.len()),
         low_texture_box_encounters: labelled.len() - textured.len(),
         detection_rate_pct_incl_low_texture_boxes: pct(ok_labelled, labelled.len()),
-        detection_rate_pct_body_path: pct(ok_body, textured.len()),
+        detection_rate_pct_envelope: pct(ok, textured.len()),
         false_alarms_per_10min: fa10,
         negative_minutes: neg_s / 60.0,
         false_alarms: alarms,
@@ -281,7 +282,7 @@ mod tests {
         let t = Timing { cpu_roi: vec![1.0], wall_roi: vec![1.0], cpu_full: vec![2.0], wall_full: vec![2.0] };
         let v = serde_json::to_value(figures(&[e], &[("sideways", 1, 4.0)], &t)).unwrap();
         let top = [
-            "approach_frames", "by_environment", "by_type", "detection_rate_pct", "detection_rate_pct_body_path",
+            "approach_frames", "by_environment", "by_type", "detection_rate_pct", "detection_rate_pct_envelope",
             "detection_rate_pct_incl_low_texture_boxes", "elapsed_s", "encounters", "failures", "false_alarms",
             "false_alarms_per_10min", "first_detection_flight_m", "first_detection_hover_ttc_s", "frame_ms_full_image_p50",
             "frame_ms_full_image_p99", "frame_ms_p50", "frame_ms_p99", "frame_wall_ms_full_image_p50", "frame_wall_ms_p50",
