@@ -74,40 +74,12 @@ pub struct Args {
 
 /// The JSON is written by [`run`] after every mission; here the table and "wrote PATH".
 pub fn main(a: &Args) -> Result<()> {
-    let o = Options {
-        json: a.json.clone(),
-        missions: a.missions,
-        seed: a.seed,
-        latency_flights: a.latency_flights,
-        jobs: a.jobs,
-        only: a.only.clone(),
-        keep: a.keep.clone(),
-        obstacles_per_mission: a.obstacles_per_mission,
-    };
-    let r = run(&o)?;
+    let r = run(a)?;
     r.print_table();
     if let Some(p) = &a.json {
         println!("wrote {}", p.display());
     }
     Ok(())
-}
-
-pub struct Options {
-    pub json: Option<PathBuf>,
-    pub missions: usize,
-    pub seed: u64,
-    /// Real-time hall flights for the latency (0: none).
-    pub latency_flights: usize,
-    /// Lock-step missions flown at the same time.
-    pub jobs: usize,
-    /// Fly only these mission indices (the missions are drawn as for the full run, so
-    /// `--seed 7 --only 29` flies mission 29 of `--seed 7` again).
-    pub only: Vec<usize>,
-    /// Keep every mission's flight record (flight.csv, flight.svg, summary.json,
-    /// scenario) under this directory instead of a temporary one.
-    pub keep: Option<PathBuf>,
-    /// Unmapped obstacles per mission, at most (one per longest leg).
-    pub obstacles_per_mission: usize,
 }
 
 const PHOTOS: [&str; 3] = ["astronaut.png", "chelsea.png", "coffee.png"];
@@ -217,7 +189,7 @@ struct Flown {
     unmapped: Vec<usize>,
 }
 
-pub fn run(o: &Options) -> Result<MissionBench> {
+pub fn run(o: &Args) -> Result<MissionBench> {
     let root = std::env::current_dir()?;
     let hall = root.join("deploy/missions/hall.toml");
     if !hall.is_file() {
